@@ -1,0 +1,62 @@
+//! Specimens: what lies on the slide, as a bright-field transmittance image plus ground truth.
+//!
+//! A specimen is generated once per scene (seeded) at the camera's resolution and pixel size.
+//! The optics blur it for the current focus and the camera turns it into counts; see
+//! [`crate::optics`] and [`crate::camera`].
+
+pub mod clutter;
+pub mod tissue;
+
+/// A generated specimen at camera resolution.
+#[derive(Clone, Debug)]
+pub struct SpecimenImage {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Bright-field transmittance per pixel and colour channel, interleaved R, G, B, in `[0, 1]`
+    /// (1 = clear glass, lower = stained/absorbing), row-major, `width * height * 3` values.
+    pub transmittance_rgb: Vec<f32>,
+    /// True instance labels, row-major `width * height`: 0 = no cell, `k > 0` = cell `k`.
+    /// Empty for specimens without cells.
+    pub labels: Vec<u32>,
+    /// One entry per cell id `1..=cells.len()`, in id order.
+    pub cells: Vec<CellTruth>,
+}
+
+/// Ground truth about one cell.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CellTruth {
+    /// Label id in [`SpecimenImage::labels`].
+    pub id: u32,
+    /// Centroid of the cell mask, pixels (x right, y down, pixel centres at integers).
+    pub centroid_px: (f64, f64),
+    /// Mask area in pixels.
+    pub area_px: usize,
+    /// Equivalent diameter `2·sqrt(area/π)` in micrometres.
+    pub diameter_um: f64,
+}
+
+/// A parameter outside its allowed range, named relative to its section (e.g.
+/// `cell_diameter_min_um`); the config layer prefixes the section.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamError {
+    /// Key within the section.
+    pub key: &'static str,
+    /// The offending value, as text.
+    pub value: String,
+    /// What is allowed, e.g. `"5 to 200"`.
+    pub allowed: String,
+}
+
+/// A clean specimen: an empty, evenly transmitting slide (petri dish medium) with a faint
+/// large-scale unevenness, for the DFTS clean-background scenes.
+pub fn blank(width: usize, height: usize, transmittance: f32) -> SpecimenImage {
+    SpecimenImage {
+        width,
+        height,
+        transmittance_rgb: vec![transmittance; width * height * 3],
+        labels: Vec::new(),
+        cells: Vec::new(),
+    }
+}

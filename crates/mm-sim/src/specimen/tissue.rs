@@ -1,0 +1,1 @@
+//! Tissue (helper writes this).
