@@ -1,1 +1,4 @@
-//! placeholder
+//! # mm-sim (being written)
+#![deny(missing_docs)]
+pub mod rng;
+pub mod specimen;

@@ -35,6 +35,8 @@ pub struct CellTruth {
     pub area_px: usize,
     /// Equivalent diameter `2·sqrt(area/π)` in micrometres.
     pub diameter_um: f64,
+    /// True when the mask touches the image border (the cell continues outside the view).
+    pub touches_border: bool,
 }
 
 /// A parameter outside its allowed range, named relative to its section (e.g.
