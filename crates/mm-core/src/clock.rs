@@ -13,7 +13,9 @@ use crate::error::CoreError;
 const NANOS_PER_SEC: f64 = 1e9;
 
 /// A point in time: nanoseconds since the clock's epoch (its creation, or the simulation start).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
+)]
 pub struct Timestamp {
     /// Nanoseconds since the clock's epoch.
     pub nanos: u64,
@@ -34,7 +36,9 @@ impl Timestamp {
         if !(nanos.is_finite() && nanos >= 0.0 && nanos < u64::MAX as f64) {
             return Err(CoreError::InvalidTime { seconds });
         }
-        Ok(Self { nanos: nanos.round() as u64 })
+        Ok(Self {
+            nanos: nanos.round() as u64,
+        })
     }
 
     /// Seconds since the epoch.
@@ -50,7 +54,9 @@ impl Timestamp {
     /// This instant moved on by `d` (saturating at the far end of time).
     pub fn after(&self, d: Duration) -> Timestamp {
         let add = u64::try_from(d.as_nanos()).unwrap_or(u64::MAX);
-        Timestamp { nanos: self.nanos.saturating_add(add) }
+        Timestamp {
+            nanos: self.nanos.saturating_add(add),
+        }
     }
 }
 
@@ -70,7 +76,9 @@ impl RealClock {
     /// A clock whose epoch is now.
     #[allow(clippy::disallowed_methods)] // The one place allowed to read the system clock.
     pub fn new() -> Self {
-        Self { start: Instant::now() }
+        Self {
+            start: Instant::now(),
+        }
     }
 }
 
@@ -83,7 +91,9 @@ impl Default for RealClock {
 impl Clock for RealClock {
     fn now(&self) -> Timestamp {
         let nanos = self.start.elapsed().as_nanos();
-        Timestamp { nanos: u64::try_from(nanos).unwrap_or(u64::MAX) }
+        Timestamp {
+            nanos: u64::try_from(nanos).unwrap_or(u64::MAX),
+        }
     }
 }
 
@@ -103,9 +113,9 @@ impl SimClock {
     /// Moves time forward by `d`.
     pub fn advance(&self, d: Duration) {
         let add = u64::try_from(d.as_nanos()).unwrap_or(u64::MAX);
-        let _ = self
-            .nanos
-            .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |t| Some(t.saturating_add(add)));
+        let _ = self.nanos.fetch_update(Ordering::SeqCst, Ordering::SeqCst, |t| {
+            Some(t.saturating_add(add))
+        });
     }
 
     /// Sets the time (used when restoring a saved simulation).
@@ -116,7 +126,9 @@ impl SimClock {
 
 impl Clock for SimClock {
     fn now(&self) -> Timestamp {
-        Timestamp { nanos: self.nanos.load(Ordering::SeqCst) }
+        Timestamp {
+            nanos: self.nanos.load(Ordering::SeqCst),
+        }
     }
 }
 

@@ -12,7 +12,9 @@ pub enum CoreError {
         height: u32,
     },
     /// A buffer handed in does not hold width × height × channels samples.
-    #[error("buffer holds {actual} samples but {width}x{height} with {channels} channel(s) needs {expected}")]
+    #[error(
+        "buffer holds {actual} samples but {width}x{height} with {channels} channel(s) needs {expected}"
+    )]
     BufferSize {
         /// Width in pixels.
         width: u32,
@@ -26,7 +28,9 @@ pub enum CoreError {
         actual: usize,
     },
     /// A region of interest does not lie inside the image.
-    #[error("region x={x}, y={y}, {width}x{height} does not fit inside a {image_width}x{image_height} image")]
+    #[error(
+        "region x={x}, y={y}, {width}x{height} does not fit inside a {image_width}x{image_height} image"
+    )]
     RoiOutOfBounds {
         /// Left column of the region.
         x: u32,

@@ -126,7 +126,15 @@ impl Frame {
             PixelFormat::Rgb8 => Pixels::Rgb8(vec![0; n]),
         };
         let bit_depth = if format == PixelFormat::Gray16 { 16 } else { 8 };
-        Ok(Self { width, height, pixels, info: FrameInfo { bit_depth, ..FrameInfo::default() } })
+        Ok(Self {
+            width,
+            height,
+            pixels,
+            info: FrameInfo {
+                bit_depth,
+                ..FrameInfo::default()
+            },
+        })
     }
 
     /// Wraps existing pixels; fails when their count does not match the size.
@@ -134,10 +142,28 @@ impl Frame {
         let channels = pixels.format().channels();
         let expected = sample_count(width, height, channels)?;
         if pixels.len() != expected {
-            return Err(CoreError::BufferSize { width, height, channels, expected, actual: pixels.len() });
+            return Err(CoreError::BufferSize {
+                width,
+                height,
+                channels,
+                expected,
+                actual: pixels.len(),
+            });
         }
-        let bit_depth = if pixels.format() == PixelFormat::Gray16 { 16 } else { 8 };
-        Ok(Self { width, height, pixels, info: FrameInfo { bit_depth, ..FrameInfo::default() } })
+        let bit_depth = if pixels.format() == PixelFormat::Gray16 {
+            16
+        } else {
+            8
+        };
+        Ok(Self {
+            width,
+            height,
+            pixels,
+            info: FrameInfo {
+                bit_depth,
+                ..FrameInfo::default()
+            },
+        })
     }
 
     /// Changes size and format, keeping the allocation when it is large enough. Contents are
@@ -200,7 +226,10 @@ impl Frame {
     }
 
     fn mismatch(&self, expected: PixelFormat) -> CoreError {
-        CoreError::FormatMismatch { expected, actual: self.format() }
+        CoreError::FormatMismatch {
+            expected,
+            actual: self.format(),
+        }
     }
 
     /// The frame as an 8-bit grey view, or an error naming the format it holds.
@@ -216,7 +245,10 @@ impl Frame {
         let actual = self.pixels.format();
         match &mut self.pixels {
             Pixels::Gray8(v) => Ok(ImageViewMut::contiguous(v, w, h, 1)),
-            _ => Err(CoreError::FormatMismatch { expected: PixelFormat::Gray8, actual }),
+            _ => Err(CoreError::FormatMismatch {
+                expected: PixelFormat::Gray8,
+                actual,
+            }),
         }
     }
     /// The frame as a 16-bit grey view.
@@ -232,7 +264,10 @@ impl Frame {
         let actual = self.pixels.format();
         match &mut self.pixels {
             Pixels::Gray16(v) => Ok(ImageViewMut::contiguous(v, w, h, 1)),
-            _ => Err(CoreError::FormatMismatch { expected: PixelFormat::Gray16, actual }),
+            _ => Err(CoreError::FormatMismatch {
+                expected: PixelFormat::Gray16,
+                actual,
+            }),
         }
     }
     /// The frame as an interleaved RGB view (3 channels).
@@ -248,7 +283,10 @@ impl Frame {
         let actual = self.pixels.format();
         match &mut self.pixels {
             Pixels::Rgb8(v) => Ok(ImageViewMut::contiguous(v, w, h, 3)),
-            _ => Err(CoreError::FormatMismatch { expected: PixelFormat::Rgb8, actual }),
+            _ => Err(CoreError::FormatMismatch {
+                expected: PixelFormat::Rgb8,
+                actual,
+            }),
         }
     }
 
@@ -298,7 +336,14 @@ pub struct ImageViewMut<'a, T> {
     stride: usize,
 }
 
-fn check_roi(x: u32, y: u32, width: u32, height: u32, image_width: u32, image_height: u32) -> Result<(), CoreError> {
+fn check_roi(
+    x: u32,
+    y: u32,
+    width: u32,
+    height: u32,
+    image_width: u32,
+    image_height: u32,
+) -> Result<(), CoreError> {
     let fits = width > 0
         && height > 0
         && x.checked_add(width).is_some_and(|r| r <= image_width)
@@ -306,20 +351,39 @@ fn check_roi(x: u32, y: u32, width: u32, height: u32, image_width: u32, image_he
     if fits {
         Ok(())
     } else {
-        Err(CoreError::RoiOutOfBounds { x, y, width, height, image_width, image_height })
+        Err(CoreError::RoiOutOfBounds {
+            x,
+            y,
+            width,
+            height,
+            image_width,
+            image_height,
+        })
     }
 }
 
 impl<'a, T> ImageView<'a, T> {
     fn contiguous(data: &'a [T], width: u32, height: u32, channels: u32) -> Self {
-        Self { data, width, height, channels, stride: width as usize * channels as usize }
+        Self {
+            data,
+            width,
+            height,
+            channels,
+            stride: width as usize * channels as usize,
+        }
     }
 
     /// Wraps a contiguous buffer; fails when its length is not `width × height × channels`.
     pub fn from_slice(data: &'a [T], width: u32, height: u32, channels: u32) -> Result<Self, CoreError> {
         let expected = sample_count(width, height, channels)?;
         if data.len() != expected {
-            return Err(CoreError::BufferSize { width, height, channels, expected, actual: data.len() });
+            return Err(CoreError::BufferSize {
+                width,
+                height,
+                channels,
+                expected,
+                actual: data.len(),
+            });
         }
         Ok(Self::contiguous(data, width, height, channels))
     }
@@ -347,7 +411,11 @@ impl<'a, T> ImageView<'a, T> {
     /// When `y >= height` (a code invariant, not user input).
     #[inline]
     pub fn row(&self, y: u32) -> &'a [T] {
-        assert!(y < self.height, "row {y} outside a view of height {}", self.height);
+        assert!(
+            y < self.height,
+            "row {y} outside a view of height {}",
+            self.height
+        );
         let start = y as usize * self.stride;
         &self.data[start..start + self.width as usize * self.channels as usize]
     }
@@ -364,7 +432,13 @@ impl<'a, T> ImageView<'a, T> {
         check_roi(x, y, width, height, self.width, self.height)?;
         let start = y as usize * self.stride + (x * self.channels) as usize;
         let end = start + (height as usize - 1) * self.stride + (width * self.channels) as usize;
-        Ok(ImageView { data: &self.data[start..end], width, height, channels: self.channels, stride: self.stride })
+        Ok(ImageView {
+            data: &self.data[start..end],
+            width,
+            height,
+            channels: self.channels,
+            stride: self.stride,
+        })
     }
 
     /// Iterates the rows from top to bottom.
@@ -375,14 +449,26 @@ impl<'a, T> ImageView<'a, T> {
 
 impl<'a, T> ImageViewMut<'a, T> {
     fn contiguous(data: &'a mut [T], width: u32, height: u32, channels: u32) -> Self {
-        Self { data, width, height, channels, stride: width as usize * channels as usize }
+        Self {
+            data,
+            width,
+            height,
+            channels,
+            stride: width as usize * channels as usize,
+        }
     }
 
     /// Wraps a contiguous mutable buffer; fails when its length does not match.
     pub fn from_slice(data: &'a mut [T], width: u32, height: u32, channels: u32) -> Result<Self, CoreError> {
         let expected = sample_count(width, height, channels)?;
         if data.len() != expected {
-            return Err(CoreError::BufferSize { width, height, channels, expected, actual: data.len() });
+            return Err(CoreError::BufferSize {
+                width,
+                height,
+                channels,
+                expected,
+                actual: data.len(),
+            });
         }
         Ok(Self::contiguous(data, width, height, channels))
     }
@@ -406,7 +492,11 @@ impl<'a, T> ImageViewMut<'a, T> {
     /// When `y >= height`.
     #[inline]
     pub fn row_mut(&mut self, y: u32) -> &mut [T] {
-        assert!(y < self.height, "row {y} outside a view of height {}", self.height);
+        assert!(
+            y < self.height,
+            "row {y} outside a view of height {}",
+            self.height
+        );
         let start = y as usize * self.stride;
         let len = self.width as usize * self.channels as usize;
         &mut self.data[start..start + len]
@@ -414,15 +504,33 @@ impl<'a, T> ImageViewMut<'a, T> {
 
     /// A read-only view of the same samples.
     pub fn as_view(&self) -> ImageView<'_, T> {
-        ImageView { data: self.data, width: self.width, height: self.height, channels: self.channels, stride: self.stride }
+        ImageView {
+            data: self.data,
+            width: self.width,
+            height: self.height,
+            channels: self.channels,
+            stride: self.stride,
+        }
     }
 
     /// A writable sub-rectangle.
-    pub fn sub_mut(&mut self, x: u32, y: u32, width: u32, height: u32) -> Result<ImageViewMut<'_, T>, CoreError> {
+    pub fn sub_mut(
+        &mut self,
+        x: u32,
+        y: u32,
+        width: u32,
+        height: u32,
+    ) -> Result<ImageViewMut<'_, T>, CoreError> {
         check_roi(x, y, width, height, self.width, self.height)?;
         let start = y as usize * self.stride + (x * self.channels) as usize;
         let end = start + (height as usize - 1) * self.stride + (width * self.channels) as usize;
-        Ok(ImageViewMut { data: &mut self.data[start..end], width, height, channels: self.channels, stride: self.stride })
+        Ok(ImageViewMut {
+            data: &mut self.data[start..end],
+            width,
+            height,
+            channels: self.channels,
+            stride: self.stride,
+        })
     }
 }
 
@@ -482,7 +590,11 @@ mod tests {
         assert!(Frame::new(0, 5, PixelFormat::Gray8).is_err());
         assert!(matches!(
             Frame::from_pixels(3, 3, Pixels::Rgb8(vec![0; 10])),
-            Err(CoreError::BufferSize { expected: 27, actual: 10, .. })
+            Err(CoreError::BufferSize {
+                expected: 27,
+                actual: 10,
+                ..
+            })
         ));
     }
 

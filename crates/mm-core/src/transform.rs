@@ -102,7 +102,11 @@ fn rotate2(theta: f64, x: f64, y: f64) -> (f64, f64) {
 impl<To: Space, Src: Space> Rigid2<To, Src> {
     /// Builds `p ↦ R(rotation_rad)·p + translation`.
     pub fn new(rotation_rad: f64, translation: Vector2<To>) -> Self {
-        Self { rotation_rad, translation, _from: PhantomData }
+        Self {
+            rotation_rad,
+            translation,
+            _from: PhantomData,
+        }
     }
     /// The identity between two spaces that share axes and units.
     pub fn identity() -> Self {
@@ -130,13 +134,21 @@ impl<To: Space, Src: Space> Rigid2<To, Src> {
 impl<To: Space, Src: Space> Similarity2<To, Src> {
     /// Builds `p ↦ scale·R(rotation_rad)·p + translation`.
     pub fn new(scale: f64, rotation_rad: f64, translation: Vector2<To>) -> Self {
-        Self { scale, rotation_rad, translation, _from: PhantomData }
+        Self {
+            scale,
+            rotation_rad,
+            translation,
+            _from: PhantomData,
+        }
     }
     /// Maps a point.
     #[inline]
     pub fn transform_point(&self, p: Point2<Src>) -> Point2<To> {
         let (x, y) = rotate2(self.rotation_rad, p.x, p.y);
-        Point2::new(self.scale * x + self.translation.x, self.scale * y + self.translation.y)
+        Point2::new(
+            self.scale * x + self.translation.x,
+            self.scale * y + self.translation.y,
+        )
     }
     /// Maps a displacement (scale and rotation).
     #[inline]
@@ -147,7 +159,9 @@ impl<To: Space, Src: Space> Similarity2<To, Src> {
     /// The inverse map. Fails for a zero or non-finite scale.
     pub fn try_inverse(&self) -> Result<Similarity2<Src, To>, CoreError> {
         if !(self.scale.is_finite() && self.scale.abs() > SINGULAR_DETERMINANT) {
-            return Err(CoreError::SingularTransform { determinant: self.scale * self.scale });
+            return Err(CoreError::SingularTransform {
+                determinant: self.scale * self.scale,
+            });
         }
         let inv_scale = 1.0 / self.scale;
         let (x, y) = rotate2(-self.rotation_rad, self.translation.x, self.translation.y);
@@ -172,7 +186,11 @@ impl<To: Space, Src: Space> Similarity2<To, Src> {
 impl<To: Space, Src: Space> Affine2<To, Src> {
     /// Builds `p ↦ matrix·p + translation` (row-major matrix).
     pub fn new(matrix: [[f64; 2]; 2], translation: Vector2<To>) -> Self {
-        Self { matrix, translation, _from: PhantomData }
+        Self {
+            matrix,
+            translation,
+            _from: PhantomData,
+        }
     }
     /// Maps a point.
     #[inline]
@@ -200,8 +218,15 @@ impl<To: Space, Src: Space> Affine2<To, Src> {
         if !(det.is_finite() && det.abs() > SINGULAR_DETERMINANT) {
             return Err(CoreError::SingularTransform { determinant: det });
         }
-        let m = Matrix2::new(self.matrix[0][0], self.matrix[0][1], self.matrix[1][0], self.matrix[1][1]);
-        let inv = m.try_inverse().ok_or(CoreError::SingularTransform { determinant: det })?;
+        let m = Matrix2::new(
+            self.matrix[0][0],
+            self.matrix[0][1],
+            self.matrix[1][0],
+            self.matrix[1][1],
+        );
+        let inv = m
+            .try_inverse()
+            .ok_or(CoreError::SingularTransform { determinant: det })?;
         let t = inv * nalgebra::Vector2::new(self.translation.x, self.translation.y);
         Ok(Affine2::new(
             [[inv[(0, 0)], inv[(0, 1)]], [inv[(1, 0)], inv[(1, 1)]]],
@@ -213,7 +238,11 @@ impl<To: Space, Src: Space> Affine2<To, Src> {
 impl<To: Space, Src: Space> Rigid3<To, Src> {
     /// Builds `p ↦ rotation·p + translation`.
     pub fn new(rotation: UnitQuaternion<f64>, translation: Vector3<To>) -> Self {
-        Self { rotation, translation, _from: PhantomData }
+        Self {
+            rotation,
+            translation,
+            _from: PhantomData,
+        }
     }
     /// The identity between two spaces that share axes and units.
     pub fn identity() -> Self {
@@ -223,7 +252,11 @@ impl<To: Space, Src: Space> Rigid3<To, Src> {
     #[inline]
     pub fn transform_point(&self, p: Point3<Src>) -> Point3<To> {
         let r = self.rotation * NVector3::new(p.x, p.y, p.z);
-        Point3::new(r.x + self.translation.x, r.y + self.translation.y, r.z + self.translation.z)
+        Point3::new(
+            r.x + self.translation.x,
+            r.y + self.translation.y,
+            r.z + self.translation.z,
+        )
     }
     /// Maps a displacement (rotation only).
     #[inline]
@@ -242,13 +275,22 @@ impl<To: Space, Src: Space> Rigid3<To, Src> {
 impl<To: Space, Src: Space> Similarity3<To, Src> {
     /// Builds `p ↦ scale·rotation·p + translation`.
     pub fn new(scale: f64, rotation: UnitQuaternion<f64>, translation: Vector3<To>) -> Self {
-        Self { scale, rotation, translation, _from: PhantomData }
+        Self {
+            scale,
+            rotation,
+            translation,
+            _from: PhantomData,
+        }
     }
     /// Maps a point.
     #[inline]
     pub fn transform_point(&self, p: Point3<Src>) -> Point3<To> {
         let r = self.rotation * NVector3::new(p.x, p.y, p.z) * self.scale;
-        Point3::new(r.x + self.translation.x, r.y + self.translation.y, r.z + self.translation.z)
+        Point3::new(
+            r.x + self.translation.x,
+            r.y + self.translation.y,
+            r.z + self.translation.z,
+        )
     }
     /// Maps a displacement (scale and rotation).
     #[inline]
@@ -259,7 +301,9 @@ impl<To: Space, Src: Space> Similarity3<To, Src> {
     /// The inverse map. Fails for a zero or non-finite scale.
     pub fn try_inverse(&self) -> Result<Similarity3<Src, To>, CoreError> {
         if !(self.scale.is_finite() && self.scale.abs() > SINGULAR_DETERMINANT) {
-            return Err(CoreError::SingularTransform { determinant: self.scale.powi(3) });
+            return Err(CoreError::SingularTransform {
+                determinant: self.scale.powi(3),
+            });
         }
         let inv_rot = self.rotation.inverse();
         let inv_scale = 1.0 / self.scale;
@@ -275,13 +319,21 @@ impl<To: Space, Src: Space> Similarity3<To, Src> {
 impl<To: Space, Src: Space> Affine3<To, Src> {
     /// Builds `p ↦ matrix·p + translation`.
     pub fn new(matrix: Matrix3<f64>, translation: Vector3<To>) -> Self {
-        Self { matrix, translation, _from: PhantomData }
+        Self {
+            matrix,
+            translation,
+            _from: PhantomData,
+        }
     }
     /// Maps a point.
     #[inline]
     pub fn transform_point(&self, p: Point3<Src>) -> Point3<To> {
         let r = self.matrix * NVector3::new(p.x, p.y, p.z);
-        Point3::new(r.x + self.translation.x, r.y + self.translation.y, r.z + self.translation.z)
+        Point3::new(
+            r.x + self.translation.x,
+            r.y + self.translation.y,
+            r.z + self.translation.z,
+        )
     }
     /// Maps a displacement (linear part only).
     #[inline]
@@ -295,7 +347,10 @@ impl<To: Space, Src: Space> Affine3<To, Src> {
         if !(det.is_finite() && det.abs() > SINGULAR_DETERMINANT) {
             return Err(CoreError::SingularTransform { determinant: det });
         }
-        let inv = self.matrix.try_inverse().ok_or(CoreError::SingularTransform { determinant: det })?;
+        let inv = self
+            .matrix
+            .try_inverse()
+            .ok_or(CoreError::SingularTransform { determinant: det })?;
         let t = inv * NVector3::new(self.translation.x, self.translation.y, self.translation.z);
         Ok(Affine3::new(inv, Vector3::new(-t.x, -t.y, -t.z)))
     }
@@ -310,7 +365,10 @@ impl<To: Space, Src: Space> From<Rigid2<To, Src>> for Similarity2<To, Src> {
 impl<To: Space, Src: Space> From<Similarity2<To, Src>> for Affine2<To, Src> {
     fn from(s: Similarity2<To, Src>) -> Self {
         let (sin, cos) = s.rotation_rad.sin_cos();
-        Affine2::new([[s.scale * cos, -s.scale * sin], [s.scale * sin, s.scale * cos]], s.translation)
+        Affine2::new(
+            [[s.scale * cos, -s.scale * sin], [s.scale * sin, s.scale * cos]],
+            s.translation,
+        )
     }
 }
 
@@ -372,7 +430,9 @@ apply_ops!(Rigid3, Point3, Vector3);
 apply_ops!(Similarity3, Point3, Vector3);
 apply_ops!(Affine3, Point3, Vector3);
 
-// Composition: `a_from_b * b_from_c = a_from_c`.
+// Composition: `a_from_b * b_from_c = a_from_c`. Composing rotations adds their angles, which
+// clippy's `suspicious_arithmetic_impl` flags inside a `Mul`; that is the intent here.
+#[allow(clippy::suspicious_arithmetic_impl)]
 impl<A: Space, B: Space, C: Space> Mul<Rigid2<B, C>> for Rigid2<A, B> {
     type Output = Rigid2<A, C>;
     fn mul(self, rhs: Rigid2<B, C>) -> Rigid2<A, C> {
@@ -381,11 +441,16 @@ impl<A: Space, B: Space, C: Space> Mul<Rigid2<B, C>> for Rigid2<A, B> {
     }
 }
 
+#[allow(clippy::suspicious_arithmetic_impl)]
 impl<A: Space, B: Space, C: Space> Mul<Similarity2<B, C>> for Similarity2<A, B> {
     type Output = Similarity2<A, C>;
     fn mul(self, rhs: Similarity2<B, C>) -> Similarity2<A, C> {
         let t = self.transform_point(rhs.translation.to_point().cast_space());
-        Similarity2::new(self.scale * rhs.scale, self.rotation_rad + rhs.rotation_rad, t.to_vector())
+        Similarity2::new(
+            self.scale * rhs.scale,
+            self.rotation_rad + rhs.rotation_rad,
+            t.to_vector(),
+        )
     }
 }
 
@@ -512,7 +577,10 @@ mod tests {
     #[test]
     fn singular_affine_is_an_error() {
         let a = Affine2::<Um, Px>::new([[1.0, 2.0], [2.0, 4.0]], Vector2::zero());
-        assert!(matches!(a.try_inverse(), Err(CoreError::SingularTransform { .. })));
+        assert!(matches!(
+            a.try_inverse(),
+            Err(CoreError::SingularTransform { .. })
+        ));
         let s = Similarity2::<Um, Px>::new(0.0, 0.0, Vector2::zero());
         assert!(s.try_inverse().is_err());
     }

@@ -95,7 +95,9 @@ pub enum RigError {
         path: std::path::PathBuf,
     },
     /// A frame's size differs from the first frame's.
-    #[error("frame is {width}x{height} but the sequence started at {expected_width}x{expected_height}: {path}")]
+    #[error(
+        "frame is {width}x{height} but the sequence started at {expected_width}x{expected_height}: {path}"
+    )]
     SizeMismatch {
         /// This frame's width.
         width: u32,

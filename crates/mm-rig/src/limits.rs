@@ -69,19 +69,33 @@ impl<M: Manipulator> Guarded<M> {
     /// own travel or the speed is not positive.
     pub fn new(inner: M, configured: MotionLimits) -> Result<Self, GuardError<M::Error>> {
         let device = inner.limits();
-        let workspace = configured.workspace.intersect(&device.workspace).ok_or_else(|| GuardError::Refused {
-            reason: format!(
-                "configured workspace {:?}..{:?} does not overlap the device's travel {:?}..{:?}",
-                configured.workspace.min, configured.workspace.max, device.workspace.min, device.workspace.max
-            ),
-        })?;
+        let workspace =
+            configured
+                .workspace
+                .intersect(&device.workspace)
+                .ok_or_else(|| GuardError::Refused {
+                    reason: format!(
+                        "configured workspace {:?}..{:?} does not overlap the device's travel {:?}..{:?}",
+                        configured.workspace.min,
+                        configured.workspace.max,
+                        device.workspace.min,
+                        device.workspace.max
+                    ),
+                })?;
         let speed = configured.max_speed_um_per_s.min(device.max_speed_um_per_s);
         if !(speed.is_finite() && speed > 0.0) {
             return Err(GuardError::Refused {
                 reason: format!("max_speed_um_per_s must be a positive number, got {speed}"),
             });
         }
-        Ok(Self { inner, limits: MotionLimits { workspace, max_speed_um_per_s: speed }, adjustments: Vec::new() })
+        Ok(Self {
+            inner,
+            limits: MotionLimits {
+                workspace,
+                max_speed_um_per_s: speed,
+            },
+            adjustments: Vec::new(),
+        })
     }
 
     /// The limits in force.
@@ -111,11 +125,16 @@ impl<M: Manipulator> Guarded<M> {
 
     fn clamp_speed(&mut self, requested: f64) -> Result<f64, GuardError<M::Error>> {
         if !(requested.is_finite() && requested > 0.0) {
-            return Err(GuardError::Refused { reason: format!("speed must be a positive number of µm/s, got {requested}") });
+            return Err(GuardError::Refused {
+                reason: format!("speed must be a positive number of µm/s, got {requested}"),
+            });
         }
         let sent = requested.min(self.limits.max_speed_um_per_s);
         if sent < requested {
-            self.adjustments.push(Adjustment::SpeedClamped { requested_um_per_s: requested, sent_um_per_s: sent });
+            self.adjustments.push(Adjustment::SpeedClamped {
+                requested_um_per_s: requested,
+                sent_um_per_s: sent,
+            });
         }
         Ok(sent)
     }
@@ -123,7 +142,10 @@ impl<M: Manipulator> Guarded<M> {
     /// Sends a [`Command`] through the guard.
     pub fn send(&mut self, command: Command) -> Result<(), GuardError<M::Error>> {
         match command {
-            Command::MoveTo { target, speed_um_per_s } => self.move_to(target, speed_um_per_s),
+            Command::MoveTo {
+                target,
+                speed_um_per_s,
+            } => self.move_to(target, speed_um_per_s),
             Command::Velocity { velocity_um_per_s } => self.move_velocity(velocity_um_per_s),
             Command::Stop => self.stop(),
         }
@@ -158,19 +180,26 @@ impl<M: Manipulator> Manipulator for Guarded<M> {
 
     fn move_to(&mut self, target: Point3<Um>, speed_um_per_s: f64) -> Result<(), Self::Error> {
         if !target.is_finite() {
-            return Err(GuardError::Refused { reason: format!("target {target:?} is not finite") });
+            return Err(GuardError::Refused {
+                reason: format!("target {target:?} is not finite"),
+            });
         }
         let speed = self.clamp_speed(speed_um_per_s)?;
         let sent = self.limits.workspace.clamp(target);
         if sent != target {
-            self.adjustments.push(Adjustment::TargetClamped { requested: target, sent });
+            self.adjustments.push(Adjustment::TargetClamped {
+                requested: target,
+                sent,
+            });
         }
         self.inner.move_to(sent, speed).map_err(GuardError::Device)
     }
 
     fn move_by(&mut self, delta: Vector3<Um>, speed_um_per_s: f64) -> Result<(), Self::Error> {
         if !delta.to_point().is_finite() {
-            return Err(GuardError::Refused { reason: format!("relative move {delta:?} is not finite") });
+            return Err(GuardError::Refused {
+                reason: format!("relative move {delta:?} is not finite"),
+            });
         }
         let here = self.position()?;
         self.move_to(here + delta, speed_um_per_s)
@@ -178,7 +207,9 @@ impl<M: Manipulator> Manipulator for Guarded<M> {
 
     fn move_velocity(&mut self, velocity_um_per_s: Vector3<Um>) -> Result<(), Self::Error> {
         if !velocity_um_per_s.to_point().is_finite() {
-            return Err(GuardError::Refused { reason: format!("velocity {velocity_um_per_s:?} is not finite") });
+            return Err(GuardError::Refused {
+                reason: format!("velocity {velocity_um_per_s:?} is not finite"),
+            });
         }
         let speed = velocity_um_per_s.norm();
         if speed == 0.0 {
@@ -192,7 +223,9 @@ impl<M: Manipulator> Manipulator for Guarded<M> {
         if stop_at.distance(&here) == 0.0 {
             return self.inner.stop().map_err(GuardError::Device);
         }
-        self.inner.move_to(stop_at, sent_speed).map_err(GuardError::Device)
+        self.inner
+            .move_to(stop_at, sent_speed)
+            .map_err(GuardError::Device)
     }
 
     fn stop(&mut self) -> Result<(), Self::Error> {
@@ -215,7 +248,10 @@ mod tests {
 
     fn limits() -> MotionLimits {
         MotionLimits {
-            workspace: Workspace { min: Point3::new(0.0, 0.0, 0.0), max: Point3::new(100.0, 100.0, 50.0) },
+            workspace: Workspace {
+                min: Point3::new(0.0, 0.0, 0.0),
+                max: Point3::new(100.0, 100.0, 50.0),
+            },
             max_speed_um_per_s: 200.0,
         }
     }
@@ -225,7 +261,13 @@ mod tests {
         let mut m = Guarded::new(RecordingManipulator::new(limits()), limits()).unwrap();
         m.move_to(Point3::new(150.0, -10.0, 20.0), 1000.0).unwrap();
         let log = m.inner().commands();
-        assert_eq!(log, &[Command::MoveTo { target: Point3::new(100.0, 0.0, 20.0), speed_um_per_s: 200.0 }]);
+        assert_eq!(
+            log,
+            &[Command::MoveTo {
+                target: Point3::new(100.0, 0.0, 20.0),
+                speed_um_per_s: 200.0
+            }]
+        );
         let adj = m.take_adjustments();
         assert_eq!(adj.len(), 2);
     }
@@ -237,13 +279,22 @@ mod tests {
         m.move_velocity(Vector3::new(10.0, 0.0, -10.0)).unwrap();
         // From (50, 50, 10) along (1, 0, -1): z hits 0 first, at x = 60.
         let last = *m.inner().commands().last().unwrap();
-        assert_eq!(last, Command::MoveTo { target: Point3::new(60.0, 50.0, 0.0), speed_um_per_s: 10.0 * 2f64.sqrt() });
+        assert_eq!(
+            last,
+            Command::MoveTo {
+                target: Point3::new(60.0, 50.0, 0.0),
+                speed_um_per_s: 10.0 * 2f64.sqrt()
+            }
+        );
     }
 
     #[test]
     fn non_finite_and_bad_speeds_are_refused() {
         let mut m = Guarded::new(RecordingManipulator::new(limits()), limits()).unwrap();
-        assert!(matches!(m.move_to(Point3::new(f64::NAN, 0.0, 0.0), 10.0), Err(GuardError::Refused { .. })));
+        assert!(matches!(
+            m.move_to(Point3::new(f64::NAN, 0.0, 0.0), 10.0),
+            Err(GuardError::Refused { .. })
+        ));
         assert!(m.move_to(Point3::new(1.0, 0.0, 0.0), -1.0).is_err());
         assert!(m.move_to(Point3::new(1.0, 0.0, 0.0), f64::INFINITY).is_err());
         assert!(m.move_velocity(Vector3::new(f64::NAN, 0.0, 0.0)).is_err());

@@ -32,8 +32,16 @@ impl Workspace {
 
     /// The overlap of two workspaces, or `None` when they are disjoint.
     pub fn intersect(&self, other: &Workspace) -> Option<Workspace> {
-        let min = Point3::new(self.min.x.max(other.min.x), self.min.y.max(other.min.y), self.min.z.max(other.min.z));
-        let max = Point3::new(self.max.x.min(other.max.x), self.max.y.min(other.max.y), self.max.z.min(other.max.z));
+        let min = Point3::new(
+            self.min.x.max(other.min.x),
+            self.min.y.max(other.min.y),
+            self.min.z.max(other.min.z),
+        );
+        let max = Point3::new(
+            self.max.x.min(other.max.x),
+            self.max.y.min(other.max.y),
+            self.max.z.min(other.max.z),
+        );
         (min.x <= max.x && min.y <= max.y && min.z <= max.z).then_some(Workspace { min, max })
     }
 }

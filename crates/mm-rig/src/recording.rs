@@ -18,7 +18,12 @@ pub struct RecordingManipulator {
 impl RecordingManipulator {
     /// A fake at the workspace's lowest corner.
     pub fn new(limits: MotionLimits) -> Self {
-        Self { limits, position: limits.workspace.min, commands: Vec::new(), fail_from: None }
+        Self {
+            limits,
+            position: limits.workspace.min,
+            commands: Vec::new(),
+            fail_from: None,
+        }
     }
 
     /// Every command received, oldest first.
@@ -58,7 +63,10 @@ impl Manipulator for RecordingManipulator {
     }
 
     fn move_to(&mut self, target: Point3<Um>, speed_um_per_s: f64) -> Result<(), RigError> {
-        self.record(Command::MoveTo { target, speed_um_per_s })?;
+        self.record(Command::MoveTo {
+            target,
+            speed_um_per_s,
+        })?;
         self.position = target;
         Ok(())
     }
@@ -77,6 +85,10 @@ impl Manipulator for RecordingManipulator {
 
     fn status(&mut self) -> Result<ManipulatorStatus, RigError> {
         self.check()?;
-        Ok(ManipulatorStatus { position: self.position, moving: false, fault: None })
+        Ok(ManipulatorStatus {
+            position: self.position,
+            moving: false,
+            fault: None,
+        })
     }
 }

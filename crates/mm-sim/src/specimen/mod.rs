@@ -2,7 +2,7 @@
 //!
 //! A specimen is generated once per scene (seeded) at the camera's resolution and pixel size.
 //! The optics blur it for the current focus and the camera turns it into counts; see
-//! [`crate::optics`] and [`crate::camera`].
+//! [`crate::optics`] and [`crate::sensor`].
 
 pub mod clutter;
 pub mod tissue;

@@ -1,0 +1,112 @@
+//! Raw command-line arguments (parsing only; validation happens in each command).
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+/// Vision-guided robotic micromanipulation under a microscope. With no hardware attached, every
+/// command runs on the built-in simulated rig.
+#[derive(Debug, Parser)]
+#[command(name = "micromanip", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Top-level commands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// The simulated microscope rig: print its configuration, render frames, record sequences.
+    #[command(subcommand)]
+    Sim(SimCommand),
+    /// Time operations on fixed inputs and print one JSON line per operation.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+/// Options shared by every simulator command.
+#[derive(Debug, Args, Clone)]
+pub struct SceneArgs {
+    /// Scene preset: tissue (40x H&E section, steel needle), dfts (5x clean dish),
+    /// clutter (5x, heavy blur and debris), pipette (40x, transparent glass pipette).
+    #[arg(long, default_value = "tissue")]
+    pub scene: String,
+    /// Random seed: the same seed and config give byte-identical frames.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// TOML file laid over the scene's defaults (see `micromanip sim config`).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// `micromanip sim ...`
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// Print the scene's configuration as TOML, every key documented with its range.
+    Config {
+        /// Scene and overrides.
+        #[command(flatten)]
+        scene: SceneArgs,
+    },
+    /// Render one frame to a PNG.
+    Render {
+        /// Scene and overrides.
+        #[command(flatten)]
+        scene: SceneArgs,
+        /// Output PNG.
+        #[arg(long)]
+        out: PathBuf,
+        /// Raise the tip this far above the focal plane before rendering, µm.
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        focus_offset_um: f64,
+        /// Replace an existing file.
+        #[arg(long)]
+        overwrite: bool,
+    },
+    /// Record a sequence: PNG frames, truth.csv, the scene config and ground-truth files.
+    Record {
+        /// Scene and overrides.
+        #[command(flatten)]
+        scene: SceneArgs,
+        /// Tool motion: line, square, circle, still, steps.
+        #[arg(long, default_value = "square")]
+        motion: String,
+        /// Number of frames.
+        #[arg(long, default_value_t = 300)]
+        frames: u64,
+        /// Size of the motion (line length, square side, circle diameter, grid side), µm;
+        /// default: 40 % of the smaller side of the field of view.
+        #[arg(long)]
+        size_um: Option<f64>,
+        /// Path speed, µm/s; default: the motion's size per second.
+        #[arg(long)]
+        speed_um_per_s: Option<f64>,
+        /// Points per side of the `steps` grid.
+        #[arg(long, default_value_t = 4)]
+        grid_points: u32,
+        /// Frames to hold at each `steps` point after it settles.
+        #[arg(long, default_value_t = 10)]
+        settle_frames: u32,
+        /// Output folder (must not exist, or be empty, unless --overwrite).
+        #[arg(long)]
+        out: PathBuf,
+        /// Write into a non-empty folder, replacing files of the same names.
+        #[arg(long)]
+        overwrite: bool,
+    },
+}
+
+/// `micromanip bench ...`
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Time the simulator's frame rendering (the budget: 5 ms at 1280x1024 on one core).
+    Sim {
+        /// Scene and overrides.
+        #[command(flatten)]
+        scene: SceneArgs,
+        /// Timed repetitions.
+        #[arg(long, default_value_t = 60)]
+        reps: u32,
+    },
+}

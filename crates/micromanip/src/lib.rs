@@ -1,0 +1,48 @@
+//! # micromanip: workflows and the command line
+//!
+//! ## Overview
+//! The binary is glue: [`cli`] parses raw arguments, each command validates them into a
+//! configuration, runs against the device traits (the simulator by default) and writes its
+//! outputs.
+//!
+//! ## Entry points
+//! - [`run`]: parse arguments, run the command, map errors to an exit code.
+//! - [`sim_cmd`]: `micromanip sim config|render|record`.
+//! - [`bench_cmd`]: `micromanip bench sim`, JSON lines for side-by-side timing.
+
+pub mod bench_cmd;
+pub mod cli;
+pub mod output;
+pub mod sim_cmd;
+
+use std::ffi::OsString;
+use std::process::ExitCode;
+
+use clap::Parser;
+
+/// Runs `micromanip` with the given arguments (the first is the program name).
+pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
+    let cli = match cli::Cli::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(e) => {
+            // clap prints help and version to stdout with success, usage errors to stderr.
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+    };
+    let result = match cli.command {
+        cli::Command::Sim(sim) => sim_cmd::run(sim),
+        cli::Command::Bench(bench) => bench_cmd::run(bench),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,75 @@
+//! Writing outputs without losing data already written.
+
+use std::fs;
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+use image::{ExtendedColorType, ImageEncoder};
+use mm_core::{Frame, Pixels};
+
+/// Makes `dir` ready for output: creates it, or accepts it when empty (or when `overwrite`).
+pub fn prepare_dir(dir: &Path, overwrite: bool) -> Result<()> {
+    if dir.exists() {
+        if !dir.is_dir() {
+            bail!("output exists and is not a folder: {}", dir.display());
+        }
+        let non_empty = fs::read_dir(dir)
+            .with_context(|| format!("cannot list {}", dir.display()))?
+            .next()
+            .is_some();
+        if non_empty && !overwrite {
+            bail!(
+                "output folder is not empty (pass --overwrite to write into it anyway): {}",
+                dir.display()
+            );
+        }
+    } else {
+        fs::create_dir_all(dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
+    }
+    Ok(())
+}
+
+/// Refuses to replace an existing file unless `overwrite`.
+pub fn check_file(path: &Path, overwrite: bool) -> Result<()> {
+    if path.exists() && !overwrite {
+        bail!(
+            "output file exists (pass --overwrite to replace it): {}",
+            path.display()
+        );
+    }
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        fs::create_dir_all(parent).with_context(|| format!("cannot create folder {}", parent.display()))?;
+    }
+    Ok(())
+}
+
+/// Writes a frame as PNG (8-bit grey, 16-bit grey or RGB), fast compression.
+pub fn write_png(frame: &Frame, path: &Path) -> Result<()> {
+    let file = fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let writer = std::io::BufWriter::new(file);
+    let encoder = PngEncoder::new_with_quality(writer, CompressionType::Fast, FilterType::Sub);
+    let (w, h) = (frame.width(), frame.height());
+    let result = match frame.pixels() {
+        Pixels::Gray8(v) => encoder.write_image(v, w, h, ExtendedColorType::L8),
+        Pixels::Rgb8(v) => encoder.write_image(v, w, h, ExtendedColorType::Rgb8),
+        Pixels::Gray16(v) => {
+            // PNG stores 16-bit samples big-endian.
+            let bytes: Vec<u8> = v.iter().flat_map(|s| s.to_be_bytes()).collect();
+            encoder.write_image(&bytes, w, h, ExtendedColorType::L16)
+        }
+    };
+    result.with_context(|| format!("cannot write PNG {}", path.display()))
+}
+
+/// Writes a label image as 16-bit grey PNG (0 = background), as Cellpose and StarDist do.
+pub fn write_labels_png(labels: &[u32], width: u32, height: u32, path: &Path) -> Result<()> {
+    let max = labels.iter().copied().max().unwrap_or(0);
+    if max > u16::MAX as u32 {
+        bail!("{max} labels do not fit a 16-bit PNG: {}", path.display());
+    }
+    let pixels = Pixels::Gray16(labels.iter().map(|&l| l as u16).collect());
+    let frame = Frame::from_pixels(width, height, pixels)
+        .with_context(|| format!("label image size: {}", path.display()))?;
+    write_png(&frame, path)
+}

@@ -1,0 +1,244 @@
+//! `micromanip sim config|render|record`.
+
+use std::fs;
+use std::io::Write;
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use mm_core::{Frame, PixelFormat};
+use mm_rig::{Camera, Guarded, Manipulator};
+use mm_sim::motions::{MotionKind, MotionPlan, MotionScript};
+use mm_sim::{Scene, SimConfig, Simulator};
+
+use crate::cli::{SceneArgs, SimCommand};
+use crate::output::{check_file, prepare_dir, write_labels_png, write_png};
+
+/// Share of the smaller side of the view a default motion spans.
+const DEFAULT_MOTION_SHARE_OF_VIEW: f64 = 0.4;
+/// Frames between progress lines.
+const PROGRESS_EVERY: u64 = 50;
+
+/// The scene and configuration named by the arguments, validated.
+pub fn load_config(args: &SceneArgs) -> Result<(Scene, SimConfig)> {
+    let scene = Scene::from_name(&args.scene).context("--scene")?;
+    let config = match &args.config {
+        Some(path) => SimConfig::load(scene, path)?,
+        None => SimConfig::for_scene(scene),
+    };
+    Ok((scene, config))
+}
+
+/// Runs a `sim` subcommand.
+pub fn run(command: SimCommand) -> Result<()> {
+    match command {
+        SimCommand::Config { scene } => {
+            let (s, config) = load_config(&scene)?;
+            print!("{}", documented_config(s, &config));
+            Ok(())
+        }
+        SimCommand::Render {
+            scene,
+            out,
+            focus_offset_um,
+            overwrite,
+        } => render(&scene, &out, focus_offset_um, overwrite),
+        SimCommand::Record {
+            scene,
+            motion,
+            frames,
+            size_um,
+            speed_um_per_s,
+            grid_points,
+            settle_frames,
+            out,
+            overwrite,
+        } => {
+            let kind = MotionKind::from_name(&motion).with_context(|| {
+                format!(
+                    "--motion {motion:?} is not a motion; choose one of {}",
+                    MotionKind::ALL.map(MotionKind::name).join(", ")
+                )
+            })?;
+            let options = RecordOptions {
+                kind,
+                frames,
+                size_um,
+                speed_um_per_s,
+                grid_points,
+                settle_frames,
+            };
+            record(&scene, &options, &out, overwrite)
+        }
+    }
+}
+
+fn documented_config(scene: Scene, config: &SimConfig) -> String {
+    format!(
+        "# micromanip simulator configuration, scene \"{}\" ({:.4} µm per pixel).\n\
+         # Pass a file with any subset of these keys as --config FILE; the rest keep these values.\n\n{}",
+        scene.name(),
+        config.um_per_px(),
+        config.to_documented_toml()
+    )
+}
+
+fn render(args: &SceneArgs, out: &Path, focus_offset_um: f64, overwrite: bool) -> Result<()> {
+    if !focus_offset_um.is_finite() {
+        bail!("--focus-offset-um must be a number, got {focus_offset_um}");
+    }
+    let (_, mut config) = load_config(args)?;
+    config.manipulator.start_focus_offset_um += focus_offset_um;
+    config.validate().context("--focus-offset-um")?;
+    check_file(out, overwrite)?;
+    let sim = Simulator::new(config, args.seed)?;
+    let mut frame = Frame::new(1, 1, PixelFormat::Gray8)?;
+    sim.camera().grab(&mut frame)?;
+    write_png(&frame, out)?;
+    let tip = sim.ground_truth().last_frame_tip().context("no frame rendered")?;
+    eprintln!(
+        "wrote {} ({}x{} {}, {:.4} µm/px, tip at ({:.2}, {:.2}) px, {:.2} µm from focus)",
+        out.display(),
+        frame.width(),
+        frame.height(),
+        frame.format(),
+        sim.um_per_px(),
+        tip.tip_px.x,
+        tip.tip_px.y,
+        tip.focus_offset_um
+    );
+    Ok(())
+}
+
+/// Validated `sim record` options.
+#[derive(Debug, Clone, Copy)]
+pub struct RecordOptions {
+    /// Motion.
+    pub kind: MotionKind,
+    /// Frames to record.
+    pub frames: u64,
+    /// Motion size, µm (None: 40 % of the view).
+    pub size_um: Option<f64>,
+    /// Path speed, µm/s (None: one motion size per second).
+    pub speed_um_per_s: Option<f64>,
+    /// `steps` grid points per side.
+    pub grid_points: u32,
+    /// `steps` hold frames.
+    pub settle_frames: u32,
+}
+
+fn positive(name: &str, value: Option<f64>) -> Result<Option<f64>> {
+    match value {
+        Some(v) if !(v.is_finite() && v > 0.0) => bail!("{name} must be a positive number, got {v}"),
+        other => Ok(other),
+    }
+}
+
+/// Records a sequence into `out`.
+pub fn record(args: &SceneArgs, options: &RecordOptions, out: &Path, overwrite: bool) -> Result<()> {
+    if options.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    if options.grid_points < 2 {
+        bail!("--grid-points must be at least 2, got {}", options.grid_points);
+    }
+    let size_um = positive("--size-um", options.size_um)?;
+    let speed = positive("--speed-um-per-s", options.speed_um_per_s)?;
+    let (scene, config) = load_config(args)?;
+    prepare_dir(out, overwrite)?;
+
+    let view_um = config.um_per_px() * config.camera.width_px.min(config.camera.height_px) as f64;
+    let size_um = size_um.unwrap_or(DEFAULT_MOTION_SHARE_OF_VIEW * view_um);
+    let speed = speed.unwrap_or(size_um);
+    let plan = MotionPlan {
+        kind: options.kind,
+        size_um,
+        speed_um_per_s: speed,
+        grid_points: options.grid_points,
+        settle_frames: options.settle_frames,
+    };
+    let fps = config.camera.fps;
+    fs::write(out.join("config.toml"), documented_config(scene, &config))
+        .with_context(|| format!("cannot write {}", out.join("config.toml").display()))?;
+
+    let sim = Simulator::new(config, args.seed)?;
+    let truth = sim.ground_truth();
+    let mut camera = sim.camera();
+    let device = sim.manipulator();
+    let limits = device.limits();
+    let mut arm = Guarded::new(device, limits)?;
+    let mut script = MotionScript::new(plan, arm.position()?);
+
+    let csv_path = out.join("truth.csv");
+    let mut csv = std::io::BufWriter::new(
+        fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?,
+    );
+    writeln!(
+        csv,
+        "frame,time_s,tip_x_px,tip_y_px,tip_x_um,tip_y_um,tip_z_um,focus_offset_um"
+    )?;
+    let mut frame = Frame::new(1, 1, PixelFormat::Gray8)?;
+    for index in 0..options.frames {
+        let status = arm.status()?;
+        if let Some(command) = script.next(index, fps, &status) {
+            arm.send(command)?;
+        }
+        camera.grab(&mut frame)?;
+        let path = out.join(format!("frame_{index:05}.png"));
+        write_png(&frame, &path)?;
+        let t = truth
+            .last_frame_tip()
+            .context("the simulator returned no ground truth")?;
+        writeln!(
+            csv,
+            "{},{:.6},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+            index,
+            t.time.as_secs_f64(),
+            t.tip_px.x,
+            t.tip_px.y,
+            t.tip_robot_um.x,
+            t.tip_robot_um.y,
+            t.tip_robot_um.z,
+            t.focus_offset_um
+        )?;
+        if (index + 1) % PROGRESS_EVERY == 0 || index + 1 == options.frames {
+            eprintln!("recorded {}/{} frames", index + 1, options.frames);
+        }
+    }
+    csv.flush()
+        .with_context(|| format!("cannot write {}", csv_path.display()))?;
+
+    let labels = truth.labels();
+    if !labels.is_empty() {
+        write_labels_png(&labels, frame.width(), frame.height(), &out.join("labels.png"))?;
+    }
+    let stage_from_robot = truth.stage_from_robot();
+    let m = stage_from_robot.matrix;
+    let meta = serde_json::json!({
+        "scene": scene.name(),
+        "seed": args.seed,
+        "frames": options.frames,
+        "fps": fps,
+        "um_per_px": sim.um_per_px(),
+        "depth_of_field_um": truth.depth_of_field_um(),
+        "motion": { "kind": options.kind.name(), "size_um": size_um, "speed_um_per_s": speed },
+        "truth_csv": "tip_*_px: apex of the tip in the image at mid-exposure; tip_*_um: where the tool really is in the robot frame (backlash and vibration included); focus_offset_um: apex height above the focal plane",
+        "stage_from_robot": {
+            "matrix": [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]],
+            "translation_um": [stage_from_robot.translation.x, stage_from_robot.translation.y, stage_from_robot.translation.z],
+            "note": "stage frame: µm, x along image columns, y along rows, origin at the top-left pixel centre, z up from the slide; image px = stage xy / um_per_px"
+        },
+        "cells": truth.cells().iter().map(|c| serde_json::json!({
+            "id": c.id, "centroid_px": [c.centroid_px.0, c.centroid_px.1], "area_px": c.area_px,
+            "diameter_um": c.diameter_um, "touches_border": c.touches_border
+        })).collect::<Vec<_>>(),
+    });
+    let meta_path = out.join("truth.json");
+    fs::write(&meta_path, serde_json::to_string_pretty(&meta)?)
+        .with_context(|| format!("cannot write {}", meta_path.display()))?;
+    eprintln!(
+        "wrote {} frames, truth.csv, truth.json and config.toml to {}",
+        options.frames,
+        out.display()
+    );
+    Ok(())
+}
