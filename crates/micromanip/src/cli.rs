@@ -64,7 +64,9 @@ pub enum SimCommand {
         #[arg(long)]
         overwrite: bool,
     },
-    /// Record a sequence: PNG frames, truth.csv, the scene config and ground-truth files.
+    /// Record a sequence: PNG frames `frame_NNNNN.png`, `truth.csv` (per-frame true tip),
+    /// `config.toml` (replays the same scene with `--config`), `truth.json` (scale, true
+    /// camera-robot transform, cells) and, for tissue, `truth/labels.png` (true cell masks).
     Record {
         /// Scene and overrides.
         #[command(flatten)]
@@ -77,10 +79,10 @@ pub enum SimCommand {
         frames: u64,
         /// Size of the motion (line length, square side, circle diameter, grid side), µm;
         /// default: 40 % of the smaller side of the field of view.
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         size_um: Option<f64>,
         /// Path speed, µm/s; default: the motion's size per second.
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         speed_um_per_s: Option<f64>,
         /// Points per side of the `steps` grid.
         #[arg(long, default_value_t = 4)]
@@ -88,6 +90,10 @@ pub enum SimCommand {
         /// Frames to hold at each `steps` point after it settles.
         #[arg(long, default_value_t = 10)]
         settle_frames: u32,
+        /// Start the tip this far above (+) or below (−) its scene default height, µm
+        /// (tissue: 10 µm above the focal plane, clear of the section).
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        focus_offset_um: f64,
         /// Output folder (must not exist, or be empty, unless --overwrite).
         #[arg(long)]
         out: PathBuf,

@@ -50,6 +50,7 @@ pub fn run(command: SimCommand) -> Result<()> {
             speed_um_per_s,
             grid_points,
             settle_frames,
+            focus_offset_um,
             out,
             overwrite,
         } => {
@@ -66,6 +67,7 @@ pub fn run(command: SimCommand) -> Result<()> {
                 speed_um_per_s,
                 grid_points,
                 settle_frames,
+                focus_offset_um,
             };
             record(&scene, &options, &out, overwrite)
         }
@@ -124,6 +126,8 @@ pub struct RecordOptions {
     pub grid_points: u32,
     /// `steps` hold frames.
     pub settle_frames: u32,
+    /// Start height change of the tip, µm.
+    pub focus_offset_um: f64,
 }
 
 fn positive(name: &str, value: Option<f64>) -> Result<Option<f64>> {
@@ -143,7 +147,15 @@ pub fn record(args: &SceneArgs, options: &RecordOptions, out: &Path, overwrite: 
     }
     let size_um = positive("--size-um", options.size_um)?;
     let speed = positive("--speed-um-per-s", options.speed_um_per_s)?;
-    let (scene, config) = load_config(args)?;
+    if !options.focus_offset_um.is_finite() {
+        bail!(
+            "--focus-offset-um must be a number, got {}",
+            options.focus_offset_um
+        );
+    }
+    let (scene, mut config) = load_config(args)?;
+    config.manipulator.start_focus_offset_um += options.focus_offset_um;
+    config.validate().context("--focus-offset-um")?;
     prepare_dir(out, overwrite)?;
 
     let view_um = config.um_per_px() * config.camera.width_px.min(config.camera.height_px) as f64;
@@ -209,7 +221,15 @@ pub fn record(args: &SceneArgs, options: &RecordOptions, out: &Path, overwrite: 
 
     let labels = truth.labels();
     if !labels.is_empty() {
-        write_labels_png(&labels, frame.width(), frame.height(), &out.join("labels.png"))?;
+        // In a subfolder, so the frame folder replays as frames only.
+        let truth_dir = out.join("truth");
+        fs::create_dir_all(&truth_dir).with_context(|| format!("cannot create {}", truth_dir.display()))?;
+        write_labels_png(
+            &labels,
+            frame.width(),
+            frame.height(),
+            &truth_dir.join("labels.png"),
+        )?;
     }
     let stage_from_robot = truth.stage_from_robot();
     let m = stage_from_robot.matrix;

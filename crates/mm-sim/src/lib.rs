@@ -10,7 +10,8 @@
 //! - optics: µm per pixel from magnification and pixel pitch; defocus blur growing with the
 //!   distance from the focal plane, per point along the tilted needle; a glass pipette that is
 //!   a phase object, faint in focus ([`needle`], [`optics`]);
-//! - camera: shot and read noise, black level, vignetting, 8- or 12-bit ([`sensor`]);
+//! - camera: shot and read noise, black level, vignetting, 8- or 12-bit, a Bayer mosaic for
+//!   colour ([`sensor`], [`bayer`]);
 //! - manipulator: latency, speed and acceleration limits, step resolution, backlash, vibration,
 //!   and an unknown rotation/scale/tilt against the camera drawn per seed ([`motion`]);
 //! - cutting: grooves that free a cell only when they close around it ([`cutting`]).
@@ -53,6 +54,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod bayer;
 pub mod config;
 pub mod cutting;
 pub mod eval;

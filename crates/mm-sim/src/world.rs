@@ -7,6 +7,7 @@ use mm_core::{
 use mm_rig::{Command, RigErrorKind};
 use nalgebra::{Matrix3, Rotation3, Unit, Vector3 as NVector3};
 
+use crate::bayer;
 use crate::config::{SimConfig, SpecimenKind};
 use crate::cutting::{GrooveLayer, Stroke};
 use crate::motion::{Mechanics, SUBSTEP_NS};
@@ -76,7 +77,11 @@ pub(crate) struct World {
     blurred: Vec<f32>,
     blurred_sigma: f64,
     illumination: Vec<f32>,
+    /// Expected electrons per sensor pixel without the needle (for a colour camera, of the
+    /// colour its Bayer filter passes).
     base: Vec<f32>,
+    /// The colour camera's raw mosaic, before demosaicing.
+    mosaic: Vec<u8>,
     factor: Vec<f32>,
     noise_row: Vec<f32>,
     pub noise: NoiseLanes,
@@ -164,7 +169,6 @@ impl World {
         let mech = Mechanics::new(m.clone(), home, SimRng::new(seed, STREAM_MECHANICS));
         let noise = NoiseLanes::new(&mut SimRng::new(seed, STREAM_NOISE));
         let needle = NeedleRenderer::new(config.needle.clone(), optics);
-        let samples = width * height * channels;
         Self {
             focal_z_um: config.optics.focal_plane_z_um,
             seed,
@@ -176,12 +180,17 @@ impl World {
             specimen,
             sharp: pristine.clone(),
             pristine,
-            blurred: Vec::with_capacity(samples),
+            blurred: Vec::with_capacity(width * height * channels),
             blurred_sigma: f64::NAN,
             illumination,
-            base: vec![0.0; samples],
-            factor: vec![1.0; samples],
-            noise_row: vec![0.0; width * channels],
+            base: vec![0.0; width * height],
+            mosaic: if channels == 3 {
+                vec![0; width * height]
+            } else {
+                Vec::new()
+            },
+            factor: vec![1.0; width * height],
+            noise_row: vec![0.0; width],
             noise,
             blur_scratch: BlurScratch::default(),
             needle,
@@ -322,6 +331,14 @@ impl World {
         let sigma = self.optics.blur_sigma_px(dz);
         let mut full_reblur =
             self.blurred_sigma.is_nan() || (sigma - self.blurred_sigma).abs() > REBLUR_TOLERANCE_PX;
+        let color = ch == 3;
+        let sensor_sample = |i: usize| {
+            if color {
+                i * 3 + bayer::channel_at(i % w, i / w)
+            } else {
+                i
+            }
+        };
         if let Some((x0, y0, x1, y1)) = self.grooves.take_dirty() {
             let coverage = self.grooves.coverage();
             for y in y0..y1 {
@@ -337,8 +354,8 @@ impl World {
                 for y in y0..y1 {
                     let row = (y * w + x0) * ch..(y * w + x1) * ch;
                     self.blurred[row.clone()].copy_from_slice(&self.sharp[row.clone()]);
-                    for i in row {
-                        self.base[i] = self.blurred[i] * self.illumination[i / ch];
+                    for p in y * w + x0..y * w + x1 {
+                        self.base[p] = self.blurred[sensor_sample(p)] * self.illumination[p];
                     }
                 }
             } else {
@@ -355,8 +372,8 @@ impl World {
                 sigma,
                 &mut self.blur_scratch,
             );
-            for (i, b) in self.base.iter_mut().enumerate() {
-                *b = self.blurred[i] * self.illumination[i / ch];
+            for (p, b) in self.base.iter_mut().enumerate() {
+                *b = self.blurred[sensor_sample(p)] * self.illumination[p];
             }
             self.blurred_sigma = sigma;
         }
@@ -394,20 +411,19 @@ impl World {
 
     fn render(&mut self, truth: TipTruth, frame: &mut Frame) {
         self.ensure_background();
-        let (w, h, ch) = (self.width, self.height, self.channels);
-        self.needle.clear(&mut self.factor, w, ch);
+        let (w, h) = (self.width, self.height);
+        self.needle.clear(&mut self.factor, w, 1);
         let pose = NeedlePose {
             apex_px: (truth.tip_px.x, truth.tip_px.y),
             apex_focus_offset_um: truth.focus_offset_um,
         };
-        self.needle.draw(pose, &mut self.factor, w, h, ch);
+        self.needle.draw(pose, &mut self.factor, w, h, 1);
 
         let format = self.pixel_format();
         // Sizes come from a validated config, so reshaping cannot fail.
         if frame.reshape(w as u32, h as u32, format).is_err() {
             unreachable!("validated camera size {w}x{h}");
         }
-        let row_len = w * ch;
         // Spans come in increasing row order, at most one per row.
         let spans = self.needle.spans();
         let mut next_span = 0;
@@ -418,28 +434,40 @@ impl World {
             spans
                 .get(next_span)
                 .filter(|s| s.y as usize == y)
-                .map(|s| s.x0 as usize * ch..s.x1 as usize * ch)
+                .map(|s| s.x0 as usize..s.x1 as usize)
+        };
+        let (readout, base, factor, noise_row, noise) = (
+            &self.readout,
+            &self.base,
+            &self.factor,
+            &mut self.noise_row,
+            &mut self.noise,
+        );
+        let mut read_out = |out: &mut [u8]| {
+            for y in 0..h {
+                noise.fill_normal(noise_row);
+                let r = y * w..(y + 1) * w;
+                digitise_row(
+                    readout,
+                    &base[r.clone()],
+                    &factor[r.clone()],
+                    scaled_part(y),
+                    noise_row,
+                    &mut out[r],
+                );
+            }
         };
         match frame.pixels_mut() {
-            Pixels::Gray8(out) | Pixels::Rgb8(out) => {
-                for y in 0..h {
-                    self.noise.fill_normal(&mut self.noise_row);
-                    let r = y * row_len..(y + 1) * row_len;
-                    let part = scaled_part(y);
-                    digitise_row(
-                        &self.readout,
-                        &self.base[r.clone()],
-                        &self.factor[r.clone()],
-                        part,
-                        &self.noise_row,
-                        &mut out[r],
-                    );
-                }
+            Pixels::Gray8(out) => read_out(out),
+            Pixels::Rgb8(out) => {
+                // One sample per sensor pixel through the Bayer filter, then interpolation.
+                read_out(&mut self.mosaic);
+                bayer::demosaic_bilinear(&self.mosaic, w, h, out);
             }
             Pixels::Gray16(out) => {
                 for y in 0..h {
                     self.noise.fill_normal(&mut self.noise_row);
-                    let r = y * row_len..(y + 1) * row_len;
+                    let r = y * w..(y + 1) * w;
                     let part = scaled_part(y);
                     digitise_row(
                         &self.readout,

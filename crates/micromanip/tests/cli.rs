@@ -1,0 +1,221 @@
+//! The command line as a user meets it: outputs, and clear errors for bad input.
+
+#![allow(clippy::unwrap_used)] // test code: a panic is the failure report
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use mm_core::{Frame, PixelFormat};
+use mm_rig::{Camera, ReplayCamera};
+
+fn micromanip(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_micromanip"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+#[test]
+fn sim_config_prints_documented_toml_that_reads_back() {
+    let o = micromanip(&["sim", "config", "--scene", "dfts"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8(o.stdout).unwrap();
+    assert!(
+        text.contains("[camera]") && text.contains("fps = 30.0  # frames per second"),
+        "{text}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(dir.path(), "dfts.toml", &text);
+    let back = micromanip(&["sim", "config", "--scene", "dfts", "--config", &path]);
+    assert!(back.status.success(), "{}", stderr(&back));
+    assert_eq!(String::from_utf8(back.stdout).unwrap(), text);
+}
+
+#[test]
+fn bad_config_values_name_key_value_range_and_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        (
+            "fps.toml",
+            "[camera]\nfps = -5\n",
+            vec!["camera.fps = -5", "1 to 10000", "fps.toml"],
+        ),
+        (
+            "unknown.toml",
+            "[camera]\nframerate = 30\n",
+            vec!["unknown key camera.framerate", "fps", "unknown.toml"],
+        ),
+        (
+            "type.toml",
+            "[optics]\nnumerical_aperture = \"high\"\n",
+            vec!["optics.numerical_aperture", "wrong type"],
+        ),
+        (
+            "syntax.toml",
+            "[camera\nfps = 30\n",
+            vec!["invalid TOML", "syntax.toml"],
+        ),
+        (
+            "nested.toml",
+            "[specimen.tissue]\ncell_diameter_min_um = 80.0\n",
+            vec!["specimen.tissue.cell_diameter"],
+        ),
+    ];
+    for (name, text, needles) in cases {
+        let path = write(dir.path(), name, text);
+        let out = dir.path().join("f.png");
+        let o = micromanip(&["sim", "render", "--config", &path, "--out", out.to_str().unwrap()]);
+        assert!(!o.status.success(), "{name} accepted");
+        let e = stderr(&o);
+        for n in needles {
+            assert!(e.contains(n), "{name}: {e:?} lacks {n:?}");
+        }
+        assert!(!out.exists(), "{name}: wrote output despite the error");
+    }
+    let o = micromanip(&[
+        "sim",
+        "render",
+        "--config",
+        "/no/such/file.toml",
+        "--out",
+        "x.png",
+    ]);
+    assert!(stderr(&o).contains("/no/such/file.toml"), "{}", stderr(&o));
+    let o = micromanip(&["sim", "render", "--scene", "brain", "--out", "x.png"]);
+    assert!(stderr(&o).contains("unknown scene \"brain\""), "{}", stderr(&o));
+}
+
+#[test]
+fn record_writes_frames_truth_and_config_and_replays() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rec");
+    let cfg = write(
+        dir.path(),
+        "small.toml",
+        "[camera]\nwidth_px = 160\nheight_px = 128\n",
+    );
+    let o = micromanip(&[
+        "sim",
+        "record",
+        "--scene",
+        "tissue",
+        "--config",
+        &cfg,
+        "--motion",
+        "square",
+        "--frames",
+        "12",
+        "--seed",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(out.join("truth.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "frame,time_s,tip_x_px,tip_y_px,tip_x_um,tip_y_um,tip_z_um,focus_offset_um"
+    );
+    assert_eq!(lines.count(), 12);
+    assert!(
+        out.join("config.toml").exists()
+            && out.join("truth.json").exists()
+            && out.join("truth/labels.png").exists()
+    );
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("truth.json")).unwrap()).unwrap();
+    assert_eq!(meta["seed"], 3);
+    // The recorded set plays back through the replay camera, frame for frame.
+    let mut replay = ReplayCamera::open(&out).unwrap();
+    assert_eq!(replay.len(), 12);
+    let mut f = Frame::new(1, 1, PixelFormat::Gray8).unwrap();
+    replay.grab(&mut f).unwrap();
+    assert_eq!((f.width(), f.height(), f.format()), (160, 128, PixelFormat::Rgb8));
+    // The saved config reproduces the recording byte for byte.
+    let again = dir.path().join("again");
+    let saved = out.join("config.toml");
+    let o = micromanip(&[
+        "sim",
+        "record",
+        "--scene",
+        "tissue",
+        "--config",
+        saved.to_str().unwrap(),
+        "--motion",
+        "square",
+        "--frames",
+        "12",
+        "--seed",
+        "3",
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for name in ["frame_00000.png", "frame_00011.png", "truth.csv"] {
+        assert_eq!(
+            std::fs::read(out.join(name)).unwrap(),
+            std::fs::read(again.join(name)).unwrap(),
+            "{name}"
+        );
+    }
+}
+
+#[test]
+fn record_refuses_to_overwrite_and_checks_its_arguments() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("precious.txt"), "data").unwrap();
+    let d = dir.path().to_str().unwrap();
+    let o = micromanip(&["sim", "record", "--frames", "1", "--out", d]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("not empty"), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("precious.txt")).unwrap(),
+        "data"
+    );
+    let empty = dir.path().join("new");
+    let e = empty.to_str().unwrap();
+    for (args, needle) in [
+        (vec!["--motion", "zigzag"], "--motion \"zigzag\""),
+        (vec!["--frames", "0"], "--frames"),
+        (vec!["--size-um", "-3"], "--size-um"),
+        (vec!["--speed-um-per-s", "NaN"], "--speed-um-per-s"),
+        (vec!["--grid-points", "1"], "--grid-points"),
+    ] {
+        let mut all = vec!["sim", "record", "--out", e];
+        all.extend(args);
+        let o = micromanip(&all);
+        assert!(!o.status.success());
+        assert!(stderr(&o).contains(needle), "{needle}: {}", stderr(&o));
+    }
+    let png = dir.path().join("precious.txt");
+    let o = micromanip(&["sim", "render", "--out", png.to_str().unwrap()]);
+    assert!(stderr(&o).contains("exists"), "{}", stderr(&o));
+}
+
+#[test]
+fn bench_sim_prints_one_json_line_per_op() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(
+        dir.path(),
+        "small.toml",
+        "[camera]\nwidth_px = 128\nheight_px = 96\n",
+    );
+    let o = micromanip(&["bench", "sim", "--scene", "dfts", "--config", &cfg, "--reps", "3"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let line: serde_json::Value = serde_json::from_str(String::from_utf8(o.stdout).unwrap().trim()).unwrap();
+    assert_eq!(line["op"], "sim_render/dfts");
+    assert_eq!(line["size"], "128x96");
+    assert_eq!(line["threads"], 1);
+    assert!(line["median_us"].as_f64().unwrap() > 0.0);
+}
