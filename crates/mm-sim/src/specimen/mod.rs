@@ -5,7 +5,13 @@
 //! [`crate::optics`] and [`crate::sensor`].
 
 pub mod clutter;
+mod labels;
+mod noise;
+mod outline;
+#[cfg(test)]
+mod preview;
 pub mod tissue;
+mod validate;
 
 /// A generated specimen at camera resolution.
 #[derive(Clone, Debug)]
