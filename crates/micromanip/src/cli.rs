@@ -23,6 +23,20 @@ pub enum Command {
     /// Time operations on fixed inputs and print one JSON line per operation.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Find the tool tip in an image and print {"x_px", "y_px", "confidence"} as JSON.
+    DetectTip(DetectTipArgs),
+}
+
+/// `micromanip detect-tip ...`
+#[derive(Debug, Args)]
+pub struct DetectTipArgs {
+    /// The image (PNG, TIFF or JPEG; 8/16-bit grey or RGB).
+    #[arg(long)]
+    pub image: PathBuf,
+    /// geometric: segment the whole tool and take its far end (works on one image, also on
+    /// transparent glass pipettes).
+    #[arg(long, default_value = "geometric")]
+    pub method: String,
 }
 
 /// Options shared by every simulator command.

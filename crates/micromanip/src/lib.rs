@@ -9,9 +9,13 @@
 //! - [`run`]: parse arguments, run the command, map errors to an exit code.
 //! - [`sim_cmd`]: `micromanip sim config|render|record`.
 //! - [`bench_cmd`]: `micromanip bench sim`, JSON lines for side-by-side timing.
+//! - [`detect_cmd`]: `micromanip detect-tip`, the tip in one image as JSON.
 
 pub mod bench_cmd;
 pub mod cli;
+pub mod detect_cmd;
+pub mod input;
+pub mod metrics;
 pub mod output;
 pub mod sim_cmd;
 
@@ -37,6 +41,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
     let result = match cli.command {
         cli::Command::Sim(sim) => sim_cmd::run(sim),
         cli::Command::Bench(bench) => bench_cmd::run(bench),
+        cli::Command::DetectTip(args) => detect_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

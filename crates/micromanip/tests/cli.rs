@@ -219,3 +219,71 @@ fn bench_sim_prints_one_json_line_per_op() {
     assert_eq!(line["threads"], 1);
     assert!(line["median_us"].as_f64().unwrap() > 0.0);
 }
+
+#[test]
+fn detect_tip_finds_the_rendered_needle_and_explains_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("dfts.png");
+    let o = micromanip(&[
+        "sim",
+        "render",
+        "--scene",
+        "dfts",
+        "--seed",
+        "4",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The render reports the true tip on stderr: "tip at (x, y) px".
+    let e = stderr(&o);
+    let at = e.split("tip at (").nth(1).unwrap();
+    let nums: Vec<f64> = at
+        .split(')')
+        .next()
+        .unwrap()
+        .split(", ")
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let o = micromanip(&[
+        "detect-tip",
+        "--image",
+        png.to_str().unwrap(),
+        "--method",
+        "geometric",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let d: serde_json::Value = serde_json::from_str(String::from_utf8(o.stdout).unwrap().trim()).unwrap();
+    let (x, y) = (d["x_px"].as_f64().unwrap(), d["y_px"].as_f64().unwrap());
+    assert!(
+        ((x - nums[0]).powi(2) + (y - nums[1]).powi(2)).sqrt() < 1.0,
+        "{d} vs {nums:?}"
+    );
+    assert!(d["confidence"].as_f64().unwrap() > 0.5);
+    let o = micromanip(&["detect-tip", "--image", "/no/such.png"]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("/no/such.png"),
+        "{}",
+        stderr(&o)
+    );
+    let junk = dir.path().join("junk.png");
+    std::fs::write(&junk, b"not a png").unwrap();
+    let o = micromanip(&["detect-tip", "--image", junk.to_str().unwrap()]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("junk.png"),
+        "{}",
+        stderr(&o)
+    );
+    let o = micromanip(&[
+        "detect-tip",
+        "--image",
+        png.to_str().unwrap(),
+        "--method",
+        "psychic",
+    ]);
+    assert!(
+        stderr(&o).contains("\"psychic\" is not a detection method"),
+        "{}",
+        stderr(&o)
+    );
+}

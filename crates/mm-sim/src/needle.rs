@@ -20,6 +20,11 @@ use crate::optics::Optics;
 /// Width of the blur tail rendered on each side, in sigmas (Φ(−3) ≈ 0.13 %: under a third of a
 /// grey level at 8 bits).
 const TAIL_SIGMAS: f64 = 3.0;
+/// A camera pixel integrates light over its area; the analytic needle is sampled at pixel
+/// centres, so its profile is widened by the pixel's box (variance 1/12 px²) to match. Without
+/// it a sub-pixel tip aliases and does not move smoothly (the specimen is generated per pixel
+/// and needs no such term).
+const PIXEL_APERTURE_VARIANCE_PX2: f32 = 1.0 / 12.0;
 /// Blur is capped here (px): far up the shank the needle is a broad shadow whose exact width
 /// no longer matters, and the cap bounds the rendering cost.
 const MAX_SIGMA_PX: f64 = 40.0;
@@ -203,8 +208,9 @@ impl NeedleRenderer {
         let dz_per_px = tan_elev * um_per_px;
         let dz0 = pose.apex_focus_offset_um;
         let sigma_at = |u: f64| {
-            self.optics
-                .blur_sigma_px(dz0 + u.max(0.0) * dz_per_px)
+            (self.optics.blur_sigma_px(dz0 + u.max(0.0) * dz_per_px).powi(2)
+                + PIXEL_APERTURE_VARIANCE_PX2 as f64)
+                .sqrt()
                 .min(MAX_SIGMA_PX)
         };
 
@@ -282,7 +288,8 @@ impl NeedleRenderer {
                 let dz = dz0f + up * dzppf;
                 let defocus = blur_per_um as f32 * dz;
                 let sigma = ((sigma0_um as f32 * sigma0_um as f32 + defocus * defocus) * inv_px2 as f32
-                    + extra2 as f32)
+                    + extra2 as f32
+                    + PIXEL_APERTURE_VARIANCE_PX2)
                     .sqrt()
                     .min(max_sigma);
                 let inv_s = 1.0 / sigma;
@@ -303,7 +310,8 @@ impl NeedleRenderer {
                     let phase_defocus = phase_blur_per_um * dz;
                     let sigma_p = ((sigma0_um as f32 * sigma0_um as f32 + phase_defocus * phase_defocus)
                         * inv_px2 as f32
-                        + extra2 as f32)
+                        + extra2 as f32
+                        + PIXEL_APERTURE_VARIANCE_PX2)
                         .sqrt()
                         .min(max_sigma);
                     let inv_p = 1.0 / sigma_p;

@@ -25,5 +25,8 @@ fn frames_match_the_golden_hashes() {
         return;
     }
     let golden = std::fs::read_to_string(GOLDEN).expect("golden file missing: run with MM_REGENERATE=1");
-    assert_eq!(text, golden, "frames changed; if intended, regenerate with MM_REGENERATE=1");
+    assert_eq!(
+        text, golden,
+        "frames changed; if intended, regenerate with MM_REGENERATE=1"
+    );
 }

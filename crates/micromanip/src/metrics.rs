@@ -1,0 +1,211 @@
+//! Tracking and detection accuracy against ground truth, in the papers' terms: Euclidean
+//! error, orthogonal distance to the known path (DFTS Fig. 5), and success rate against
+//! tolerance (DFTS Fig. 6), in pixels and micrometres.
+
+use mm_core::{Point2, Px};
+use serde::Serialize;
+
+/// Tolerances of the success-rate curve, px (DFTS Fig. 6 spans 1 to 60 px).
+pub const TOLERANCES_PX: [f64; 12] = [1.0, 2.0, 3.0, 4.0, 5.0, 7.5, 10.0, 15.0, 20.0, 30.0, 45.0, 60.0];
+
+/// One tolerance and the share of frames within it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct SuccessAt {
+    /// Tolerance, px.
+    pub tolerance_px: f64,
+    /// Tolerance, µm.
+    pub tolerance_um: f64,
+    /// Share of evaluated frames whose error is within the tolerance, 0 to 1.
+    pub success_rate: f64,
+}
+
+/// Accuracy of a run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AccuracyMetrics {
+    /// Frames with ground truth.
+    pub frames: usize,
+    /// Frames with an estimate (not lost).
+    pub frames_with_estimate: usize,
+    /// Mean Euclidean error over frames with an estimate, px.
+    pub mean_error_px: f64,
+    /// Largest Euclidean error, px.
+    pub max_error_px: f64,
+    /// Median Euclidean error, px.
+    pub median_error_px: f64,
+    /// Mean orthogonal distance of the estimates to the true path (polyline of true tips), px.
+    pub mean_orthogonal_px: f64,
+    /// The same errors in µm.
+    pub mean_error_um: f64,
+    /// Largest error, µm.
+    pub max_error_um: f64,
+    /// Mean orthogonal distance, µm.
+    pub mean_orthogonal_um: f64,
+    /// Success rate against tolerance; frames without an estimate count as failures.
+    pub success: Vec<SuccessAt>,
+}
+
+/// Distance from `p` to the segment `a`–`b`.
+pub fn distance_to_segment(p: Point2<Px>, a: Point2<Px>, b: Point2<Px>) -> f64 {
+    let ab = b - a;
+    let len2 = ab.dot(&ab);
+    if len2 == 0.0 {
+        return p.distance(&a);
+    }
+    let t = ((p - a).dot(&ab) / len2).clamp(0.0, 1.0);
+    p.distance(&(a + ab * t))
+}
+
+/// Distance from `p` to the polyline `path` (the nearest segment).
+pub fn distance_to_path(p: Point2<Px>, path: &[Point2<Px>]) -> f64 {
+    match path {
+        [] => f64::NAN,
+        [only] => p.distance(only),
+        _ => path
+            .windows(2)
+            .map(|w| distance_to_segment(p, w[0], w[1]))
+            .fold(f64::INFINITY, f64::min),
+    }
+}
+
+/// Metrics of `estimates` (None = no estimate that frame) against `truth`, with `um_per_px`
+/// for the µm figures.
+pub fn accuracy(estimates: &[Option<Point2<Px>>], truth: &[Point2<Px>], um_per_px: f64) -> AccuracyMetrics {
+    let n = truth.len().min(estimates.len());
+    let mut errors: Vec<f64> = Vec::new();
+    let mut orthogonal: Vec<f64> = Vec::new();
+    for (estimate, t) in estimates[..n].iter().zip(&truth[..n]) {
+        if let Some(e) = estimate {
+            errors.push(e.distance(t));
+            orthogonal.push(distance_to_path(*e, &truth[..n]));
+        }
+    }
+    let mean = |v: &[f64]| {
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
+    let mut sorted = errors.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
+    let max = sorted.last().copied().unwrap_or(f64::NAN);
+    let success = TOLERANCES_PX
+        .iter()
+        .map(|&tol| SuccessAt {
+            tolerance_px: tol,
+            tolerance_um: tol * um_per_px,
+            success_rate: if n == 0 {
+                f64::NAN
+            } else {
+                errors.iter().filter(|&&e| e <= tol).count() as f64 / n as f64
+            },
+        })
+        .collect();
+    AccuracyMetrics {
+        frames: n,
+        frames_with_estimate: errors.len(),
+        mean_error_px: mean(&errors),
+        max_error_px: max,
+        median_error_px: median,
+        mean_orthogonal_px: mean(&orthogonal),
+        mean_error_um: mean(&errors) * um_per_px,
+        max_error_um: max * um_per_px,
+        mean_orthogonal_um: mean(&orthogonal) * um_per_px,
+        success,
+    }
+}
+
+/// The success-rate curve as a small self-contained SVG (DFTS Fig. 6 style).
+pub fn success_svg(metrics: &AccuracyMetrics, title: &str) -> String {
+    const W: f64 = 480.0;
+    const H: f64 = 300.0;
+    const LEFT: f64 = 56.0;
+    const BOTTOM: f64 = 44.0;
+    const TOP: f64 = 30.0;
+    const RIGHT: f64 = 16.0;
+    let max_tol = TOLERANCES_PX[TOLERANCES_PX.len() - 1];
+    let x = |tol: f64| LEFT + (W - LEFT - RIGHT) * tol / max_tol;
+    let y = |rate: f64| TOP + (H - TOP - BOTTOM) * (1.0 - rate);
+    let points: Vec<String> = metrics
+        .success
+        .iter()
+        .filter(|s| s.success_rate.is_finite())
+        .map(|s| format!("{:.1},{:.1}", x(s.tolerance_px), y(s.success_rate)))
+        .collect();
+    let mut svg = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{W}\" height=\"{H}\" font-family=\"sans-serif\" font-size=\"12\">\n\
+         <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
+         <text x=\"{LEFT}\" y=\"18\" font-size=\"14\">{}</text>\n",
+        escape(title)
+    );
+    for k in 0..=4 {
+        let rate = k as f64 / 4.0;
+        svg.push_str(&format!(
+            "<line x1=\"{LEFT}\" x2=\"{:.1}\" y1=\"{y:.1}\" y2=\"{y:.1}\" stroke=\"#ddd\"/><text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{}%</text>\n",
+            W - RIGHT,
+            LEFT - 6.0,
+            y(rate) + 4.0,
+            (rate * 100.0) as u32,
+            y = y(rate)
+        ));
+    }
+    for tol in [0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0] {
+        svg.push_str(&format!(
+            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{tol}</text>\n",
+            x(tol),
+            H - BOTTOM + 16.0
+        ));
+    }
+    svg.push_str(&format!(
+        "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">tolerance (px)</text>\n\
+         <polyline fill=\"none\" stroke=\"#1f77b4\" stroke-width=\"2\" points=\"{}\"/>\n</svg>\n",
+        (LEFT + W - RIGHT) / 2.0,
+        H - 8.0,
+        points.join(" ")
+    ));
+    svg
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn errors_and_orthogonal_distances_on_a_straight_path() {
+        let truth: Vec<Point2<Px>> = (0..11).map(|i| Point2::new(i as f64, 0.0)).collect();
+        // Every estimate is 1 px ahead along the path and 2 px off it.
+        let est: Vec<Option<Point2<Px>>> = truth.iter().map(|t| Some(Point2::new(t.x + 1.0, 2.0))).collect();
+        let m = accuracy(&est, &truth, 0.5);
+        assert!((m.mean_error_px - 5f64.sqrt()).abs() < 1e-12);
+        // The last estimate runs past the path's end: its distance is to the end point.
+        let expected = (10.0 * 2.0 + 5f64.sqrt()) / 11.0;
+        assert!(
+            (m.mean_orthogonal_px - expected).abs() < 1e-12,
+            "{}",
+            m.mean_orthogonal_px
+        );
+        assert!((m.mean_error_um - 0.5 * 5f64.sqrt()).abs() < 1e-12);
+        assert_eq!(m.success[1].success_rate, 0.0); // 2 px
+        assert_eq!(m.success[2].success_rate, 1.0); // 3 px
+    }
+
+    #[test]
+    fn lost_frames_count_as_failures() {
+        let truth = vec![Point2::<Px>::new(0.0, 0.0); 4];
+        let est = vec![
+            Some(Point2::new(0.0, 0.0)),
+            None,
+            None,
+            Some(Point2::new(0.5, 0.0)),
+        ];
+        let m = accuracy(&est, &truth, 1.0);
+        assert_eq!(m.frames_with_estimate, 2);
+        assert_eq!(m.success[0].success_rate, 0.5);
+        assert!(success_svg(&m, "a <test>").contains("&lt;test&gt;"));
+    }
+}
