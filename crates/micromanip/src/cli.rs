@@ -25,6 +25,55 @@ pub enum Command {
     Bench(BenchCommand),
     /// Find the tool tip in an image and print {"x_px", "y_px", "confidence"} as JSON.
     DetectTip(DetectTipArgs),
+    /// Detect the tip, then track it frame by frame (NCC template + Kalman filter); write
+    /// trace.csv and, where ground truth exists, metrics.json and success.svg.
+    Track(TrackArgs),
+}
+
+/// `micromanip track ...`
+#[derive(Debug, Args)]
+pub struct TrackArgs {
+    /// A recorded or real sequence (PNG/TIFF frames); its truth.csv, if present, is the
+    /// ground truth (as `sim record` writes it).
+    #[arg(long, conflicts_with = "sim")]
+    pub frames: Option<PathBuf>,
+    /// Track on the simulator instead: tissue, dfts, clutter or pipette.
+    #[arg(long)]
+    pub sim: Option<String>,
+    /// Simulator seed.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Simulator config (TOML over the scene's defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Simulator tool motion: line, square, circle, still, steps.
+    #[arg(long, default_value = "square")]
+    pub motion: String,
+    /// Simulator frames to run.
+    #[arg(long, default_value_t = 300)]
+    pub count: u64,
+    /// Simulator motion size, µm (default: 30 % of the view).
+    #[arg(long, allow_negative_numbers = true)]
+    pub size_um: Option<f64>,
+    /// Simulator path speed, µm/s (default: the motion's size per 2 s).
+    #[arg(long, allow_negative_numbers = true)]
+    pub speed_um_per_s: Option<f64>,
+    /// How the tip is found to start tracking: motion-cue (the tool must move), geometric
+    /// (one frame), template (needs --template).
+    #[arg(long, default_value = "motion-cue")]
+    pub detector: String,
+    /// Tip template for --detector template (its centre is the tip).
+    #[arg(long)]
+    pub template: Option<PathBuf>,
+    /// Frame rate of a recorded sequence without truth.json, for timestamps.
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f64,
+    /// Output folder (must not exist, or be empty, unless --overwrite).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write into a non-empty folder.
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
 /// `micromanip detect-tip ...`
@@ -34,9 +83,16 @@ pub struct DetectTipArgs {
     #[arg(long)]
     pub image: PathBuf,
     /// geometric: segment the whole tool and take its far end (works on one image, also on
-    /// transparent glass pipettes).
+    /// transparent glass pipettes); template: best NCC match of --template (its centre is the
+    /// tip); motion-cue: DFTS frame difference + Harris between --previous and --image.
     #[arg(long, default_value = "geometric")]
     pub method: String,
+    /// Tip template for --method template.
+    #[arg(long)]
+    pub template: Option<PathBuf>,
+    /// The earlier frame for --method motion-cue.
+    #[arg(long)]
+    pub previous: Option<PathBuf>,
 }
 
 /// Options shared by every simulator command.
@@ -129,4 +185,24 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 60)]
         reps: u32,
     },
+    /// Time the vision operations on a recorded sequence and a template, with op names as in
+    /// `../shared/bench/` so the lines join with the OpenCV baselines on (op, size, threads).
+    Vision(BenchVisionArgs),
+}
+
+/// `micromanip bench vision ...`
+#[derive(Debug, Args)]
+pub struct BenchVisionArgs {
+    /// Folder of frames (PNG/TIFF, as `sim record` or `../shared/bench/make_inputs.py` write).
+    #[arg(long)]
+    pub frames: PathBuf,
+    /// Template image (e.g. a 64x64 crop at the tip).
+    #[arg(long)]
+    pub template: PathBuf,
+    /// Threads (the operations are single-threaded; other values are refused for now).
+    #[arg(long, default_value_t = 1)]
+    pub threads: u32,
+    /// Approximate seconds of timing per operation.
+    #[arg(long, default_value_t = 1.0)]
+    pub target_s: f64,
 }

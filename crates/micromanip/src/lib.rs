@@ -10,14 +10,17 @@
 //! - [`sim_cmd`]: `micromanip sim config|render|record`.
 //! - [`bench_cmd`]: `micromanip bench sim`, JSON lines for side-by-side timing.
 //! - [`detect_cmd`]: `micromanip detect-tip`, the tip in one image as JSON.
+//! - [`track_cmd`]: `micromanip track`, detection then tracking, with accuracy metrics.
 
 pub mod bench_cmd;
+pub mod bench_vision;
 pub mod cli;
 pub mod detect_cmd;
 pub mod input;
 pub mod metrics;
 pub mod output;
 pub mod sim_cmd;
+pub mod track_cmd;
 
 use std::ffi::OsString;
 use std::process::ExitCode;
@@ -42,6 +45,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::Sim(sim) => sim_cmd::run(sim),
         cli::Command::Bench(bench) => bench_cmd::run(bench),
         cli::Command::DetectTip(args) => detect_cmd::run(&args),
+        cli::Command::Track(args) => track_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

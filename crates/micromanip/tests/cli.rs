@@ -287,3 +287,100 @@ fn detect_tip_finds_the_rendered_needle_and_explains_bad_input() {
         stderr(&o)
     );
 }
+
+#[test]
+fn track_on_the_simulator_writes_trace_metrics_and_plot() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(
+        dir.path(),
+        "small.toml",
+        "[camera]\nwidth_px = 480\nheight_px = 384\n",
+    );
+    let out = dir.path().join("track");
+    let o = micromanip(&[
+        "track",
+        "--sim",
+        "dfts",
+        "--config",
+        &cfg,
+        "--count",
+        "90",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    assert!(
+        trace.starts_with("frame,time_s,x_px,y_px,score,state,filtered_x_px,filtered_y_px"),
+        "{trace}"
+    );
+    assert_eq!(trace.lines().count(), 91);
+    assert!(trace.contains(",tracking,"));
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let mean = m["measured"]["mean_error_px"].as_f64().unwrap();
+    assert!(mean < 1.0, "{mean}");
+    assert!(m["measured"]["mean_error_um"].as_f64().unwrap() > mean); // 3.5 µm per px
+    assert_eq!(m["measured"]["success"].as_array().unwrap().len(), 12);
+    assert!(std::fs::read_to_string(out.join("success.svg"))
+        .unwrap()
+        .starts_with("<svg"));
+}
+
+#[test]
+fn track_on_a_recorded_sequence_uses_its_truth_and_explains_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(
+        dir.path(),
+        "small.toml",
+        "[camera]\nwidth_px = 320\nheight_px = 256\n",
+    );
+    let rec = dir.path().join("rec");
+    let o = micromanip(&[
+        "sim",
+        "record",
+        "--scene",
+        "dfts",
+        "--config",
+        &cfg,
+        "--motion",
+        "line",
+        "--frames",
+        "30",
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = dir.path().join("track");
+    let o = micromanip(&[
+        "track",
+        "--frames",
+        rec.to_str().unwrap(),
+        "--detector",
+        "geometric",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(out.join("metrics.json").exists());
+    for (args, needle) in [
+        (vec!["track", "--out", "x"], "--frames DIR"),
+        (
+            vec!["track", "--sim", "dfts", "--detector", "magic", "--out", "x"],
+            "\"magic\" is not a detection method",
+        ),
+        (
+            vec!["track", "--sim", "dfts", "--detector", "template", "--out", "x"],
+            "--template",
+        ),
+        (
+            vec!["track", "--frames", "/no/such/dir", "--out", "x"],
+            "/no/such/dir",
+        ),
+        (vec!["track", "--sim", "brain", "--out", "x"], "unknown scene"),
+    ] {
+        let o = micromanip(&args);
+        assert!(!o.status.success(), "{args:?}");
+        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
+    }
+}

@@ -11,6 +11,7 @@
 //! the top-left pixel).
 #![deny(missing_docs)]
 
+pub mod detect;
 pub mod error;
 pub mod filters;
 pub mod geometric;
