@@ -150,7 +150,8 @@ mod tests {
             .map(|i| {
                 let (x, y) = ((i % w) as f64, (i / w) as f64);
                 let r2 = (x - cx).powi(2) + 0.6 * (y - cy).powi(2);
-                (40.0 + 180.0 * (-r2 / 30.0).exp() + 10.0 * ((x - cx) * 0.3).sin() * (-r2 / 300.0).exp()) as u8
+                (40.0 + 180.0 * (-r2 / 30.0).exp() + 10.0 * ((x - cx) * 0.3).sin() * (-r2 / 300.0).exp())
+                    as u8
             })
             .collect()
     }
