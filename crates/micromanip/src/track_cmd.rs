@@ -296,7 +296,7 @@ pub fn run(args: &TrackArgs) -> Result<()> {
             }
         }
         index += 1;
-        if index % PROGRESS_EVERY == 0 {
+        if index.is_multiple_of(PROGRESS_EVERY) {
             eprintln!("{index} frames");
         }
     }
