@@ -225,6 +225,7 @@ pub fn run(args: &TrackArgs) -> Result<()> {
     let mut frame = Frame::new(1, 1, PixelFormat::Gray8)?;
     let mut luma = Vec::new();
     let mut tracker: Option<Tracker> = None;
+    let anchoring = detector.name() != "template";
     let (mut measured, mut filtered, mut truths) = (Vec::new(), Vec::new(), Vec::new());
     let (mut lost, mut seeking) = (0u64, 0u64);
     let mut index = 0u64;
@@ -271,6 +272,13 @@ pub fn run(args: &TrackArgs) -> Result<()> {
             }
             Some(t) => {
                 let u = t.step(view, time)?;
+                // Independent detections average the starting detection's offset away (the
+                // template detector would only repeat the tracker, so it is not used for this).
+                if anchoring {
+                    if let Some(d) = detector.detect(&frame)? {
+                        t.anchor_to(d.position)?;
+                    }
+                }
                 if u.state == TrackState::Lost {
                     lost += 1;
                 }

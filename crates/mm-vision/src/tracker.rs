@@ -89,6 +89,9 @@ impl TrackerParams {
     }
 }
 
+/// Anchoring averages at most this many detections; later ones keep a small, fixed weight so
+/// the offset can still follow slow changes.
+const MAX_ANCHORS: u32 = 200;
 /// Grey-level variance below which a template has no texture to track (8-bit scale).
 const MIN_TEMPLATE_VARIANCE: f64 = 1.0;
 /// Smallest template side that still carries texture for NCC.
@@ -140,6 +143,10 @@ pub struct Tracker {
     kalman: KalmanFilter,
     frame_size: (u32, u32),
     lost_frames: u32,
+    /// The tip measured at the last step, if tracking.
+    last_measured: Option<Point2<Px>>,
+    /// Detections averaged into the tip offset so far.
+    anchors: u32,
 }
 
 impl Tracker {
@@ -181,6 +188,8 @@ impl Tracker {
             kalman,
             frame_size: (frame.width(), frame.height()),
             lost_frames: 0,
+            last_measured: None,
+            anchors: 0,
         })
     }
 
@@ -192,6 +201,34 @@ impl Tracker {
     /// The parameters.
     pub fn params(&self) -> &TrackerParams {
         &self.params
+    }
+
+    /// Pulls the tracked tip towards an independent detection of the tip in the frame last
+    /// stepped (e.g. the motion cue's estimate). The tracker keeps whatever offset its starting
+    /// detection had; anchoring averages many detections into that offset (a running mean, so
+    /// the correction settles as detections accumulate, up to `MAX_ANCHORS` of them) and so
+    /// removes the starting error without adding the detector's frame-to-frame noise.
+    /// Ignored while lost.
+    pub fn anchor_to(&mut self, detection: Point2<Px>) -> Result<(), VisionError> {
+        if !detection.is_finite() {
+            return Err(VisionError::InvalidParameter {
+                name: "detection",
+                value: if detection.x.is_finite() {
+                    detection.y
+                } else {
+                    detection.x
+                },
+                reason: "must be finite",
+            });
+        }
+        let Some(measured) = self.last_measured else {
+            return Ok(());
+        };
+        self.anchors = (self.anchors + 1).min(MAX_ANCHORS);
+        let correction = (detection - measured) / self.anchors as f64;
+        self.tip_offset += correction;
+        self.last_measured = Some(measured + correction);
+        Ok(())
     }
 
     /// Tracks the tip into `frame`, taken at `time` (not earlier than the previous frame).
@@ -234,6 +271,7 @@ impl Tracker {
                     self.aligner = aligner;
                     self.tip_offset = offset;
                 }
+                self.last_measured = Some(tip);
                 let filtered = self.kalman.state().map_or(tip, |s| s.position);
                 Ok(TrackUpdate {
                     measured: Some(tip),
@@ -244,6 +282,7 @@ impl Tracker {
                 })
             }
             _ => {
+                self.last_measured = None;
                 self.lost_frames = self.lost_frames.saturating_add(1);
                 Ok(TrackUpdate {
                     measured: None,
