@@ -36,8 +36,9 @@ const TIP_NOISE_SIGMAS: f64 = 3.0;
 const CENTRE_LINE_ITERATIONS: usize = 2;
 /// Step of the sub-pixel profile along the axis, px.
 const PROFILE_STEP_PX: f64 = 0.25;
-/// Perpendicular offsets sampled (maximum taken) so a thin tip slightly off the axis is kept.
-const PROFILE_PERPENDICULAR_PX: [f64; 5] = [-1.0, -0.5, 0.0, 0.5, 1.0];
+/// Perpendicular offsets sampled (maximum taken), so a tip slightly off the axis, or a glass
+/// tip whose brightest parts lie either side of it (the opening), is kept.
+const PROFILE_PERPENDICULAR_PX: [f64; 11] = [-5.0, -4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0];
 
 /// Parameters of the geometric detector.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,8 +1,8 @@
 //! The geometric detector on the simulator's ground truth and on real glass-pipette images.
 //!
 //! Current measured performance (2026-12-14): DFTS clean scene, 18 placements and needle
-//! directions: mean 0.35 px, max 0.72 px. holypipette stack 0: a tip in all 17 focus planes;
-//! in-focus planes of stacks 0–9 (10 µm steps): straight-line fit RMS 1.31 px (the target of
+//! directions: mean 0.32 px, max 0.69 px. holypipette stack 0: a tip in all 17 focus planes;
+//! in-focus planes of stacks 0–9 (10 µm steps): straight-line fit RMS 1.02 px (the target of
 //! 1.0 px is not met yet; OpenCV NCC with an in-focus template reaches 0.96 px). The bounds
 //! below guard these figures against regressions.
 
@@ -116,7 +116,7 @@ fn real_pipette_steps_fall_on_a_straight_line() {
         .sqrt();
     // Steps go left: about 54 px per 10 µm.
     assert!(tips.windows(2).all(|w| w[1].x < w[0].x), "{tips:?}");
-    assert!(rms <= 1.4, "line-fit RMS {rms:.3} px: {tips:?}");
+    assert!(rms <= 1.1, "line-fit RMS {rms:.3} px: {tips:?}");
 }
 
 #[test]
