@@ -5,8 +5,8 @@
 //! CPU time over wall time: below 1 the process was descheduled (another load on the machine).
 //!
 //! # Method (as `baseline_cv.py`)
-//! Each operation is called [`WARM_UP_CALLS`] times, once more to estimate its cost, then
-//! `reps = clamp(target_s / estimate, MIN_REPS, MAX_REPS)` times, each call timed on its own.
+//! Each operation is called 5 times (untimed), once more to estimate its cost, then
+//! `reps = clamp(target_s / estimate, 25, 20000)` times, each call timed on its own.
 //! Inputs cycle from call to call: call `r` works on frame `k = 1 + r mod (n − 1)` (and `k − 1`
 //! for the difference ops). Every buffer is allocated before timing, so the figures are the
 //! steady-state cost. Anything an operation needs that the OpenCV side does not do (starting
@@ -288,8 +288,7 @@ impl GroundTruth {
     fn find(folder: &Path, frame_paths: &[PathBuf]) -> Result<Option<Self>> {
         let parent = folder.canonicalize()?.parent().map(Path::to_path_buf);
         let mut candidates = std::iter::once(folder.to_path_buf()).chain(parent);
-        let Some(truth_folder) = candidates.find(|dir| dir.join(GROUND_TRUTH_FILE).is_file())
-        else {
+        let Some(truth_folder) = candidates.find(|dir| dir.join(GROUND_TRUTH_FILE).is_file()) else {
             return Ok(None);
         };
         let path = truth_folder.join(GROUND_TRUTH_FILE);
@@ -336,8 +335,7 @@ fn read_kalman_measurements(path: &Path) -> Result<Vec<Point2<Px>>> {
 
 /// The named columns of every row of a small comma-separated file with a header line.
 fn read_csv(path: &Path, columns: &[&str]) -> Result<Vec<Vec<String>>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
     let mut indices = Vec::with_capacity(columns.len());
@@ -400,12 +398,7 @@ struct Bench {
 
 impl Bench {
     /// Times `call(rep)`, which returns the duration of its timed part, and prints the line.
-    fn time_op(
-        &self,
-        op: &str,
-        size: &str,
-        mut call: impl FnMut(usize) -> Result<Duration>,
-    ) -> Result<()> {
+    fn time_op(&self, op: &str, size: &str, mut call: impl FnMut(usize) -> Result<Duration>) -> Result<()> {
         let context = || format!("{op} ({size})");
         for rep in 0..WARM_UP_CALLS {
             call(rep).with_context(context)?;
@@ -421,9 +414,10 @@ impl Bench {
         }
         let wall = self.clock.now().saturating_since(wall_start);
         let cpu_wall = match (cpu_start, process_cpu_time()) {
-            (Some(a), Some(b)) if wall >= MIN_CPU_WALL_SPAN => {
-                Some(round_to(b.saturating_sub(a).as_secs_f64() / wall.as_secs_f64(), 100.0))
-            }
+            (Some(a), Some(b)) if wall >= MIN_CPU_WALL_SPAN => Some(round_to(
+                b.saturating_sub(a).as_secs_f64() / wall.as_secs_f64(),
+                100.0,
+            )),
             _ => None,
         };
         times.sort_unstable();
@@ -466,33 +460,25 @@ impl Bench {
         for (name, method) in methods {
             let mut matcher = Matcher::new(method);
             let mut map = ScoreMap::new();
-            self.time_op(
-                &format!("match_template_full/{name}+minMaxLoc"),
-                &size,
-                |rep| {
-                    let frame = inputs.view(inputs.cycled(rep));
-                    let (peak, dt) = timed(clock, || {
-                        matcher
-                            .score_map_full(frame, template, &mut map)
-                            .map(|()| map.peak())
-                    });
-                    peak?;
-                    Ok(dt)
-                },
-            )?;
+            self.time_op(&format!("match_template_full/{name}+minMaxLoc"), &size, |rep| {
+                let frame = inputs.view(inputs.cycled(rep));
+                let (peak, dt) = timed(clock, || {
+                    matcher
+                        .score_map_full(frame, template, &mut map)
+                        .map(|()| map.peak())
+                });
+                peak?;
+                Ok(dt)
+            })?;
         }
 
         let mut matcher = Matcher::new(Method::CcoeffNormed);
-        self.time_op(
-            "match_template_full/ccoeff_normed+coarse_to_fine",
-            &size,
-            |rep| {
-                let frame = inputs.view(inputs.cycled(rep));
-                let (best, dt) = timed(clock, || matcher.find_best_full(frame, template));
-                best?;
-                Ok(dt)
-            },
-        )?;
+        self.time_op("match_template_full/ccoeff_normed+coarse_to_fine", &size, |rep| {
+            let frame = inputs.view(inputs.cycled(rep));
+            let (best, dt) = timed(clock, || matcher.find_best_full(frame, template));
+            best?;
+            Ok(dt)
+        })?;
 
         let mut map = ScoreMap::new();
         matcher.score_map_full(inputs.view(1), template, &mut map)?;
@@ -511,21 +497,17 @@ impl Bench {
         for (name, method) in methods {
             let mut matcher = Matcher::new(method);
             let mut map = ScoreMap::new();
-            self.time_op(
-                &format!("match_template_win128/{name}+minMaxLoc"),
-                &size,
-                |rep| {
-                    let k = inputs.cycled(rep);
-                    let (frame, window) = (inputs.view(k), inputs.window_for(k));
-                    let (peak, dt) = timed(clock, || {
-                        matcher
-                            .score_map_window(frame, template, window, &mut map)
-                            .map(|()| map.peak())
-                    });
-                    peak?;
-                    Ok(dt)
-                },
-            )?;
+            self.time_op(&format!("match_template_win128/{name}+minMaxLoc"), &size, |rep| {
+                let k = inputs.cycled(rep);
+                let (frame, window) = (inputs.view(k), inputs.window_for(k));
+                let (peak, dt) = timed(clock, || {
+                    matcher
+                        .score_map_window(frame, template, window, &mut map)
+                        .map(|()| map.peak())
+                });
+                peak?;
+                Ok(dt)
+            })?;
         }
         let mut matcher = Matcher::new(Method::CcoeffNormed);
         self.time_op(

@@ -15,9 +15,9 @@ use mm_core::{ImageView, Point2, Px, Vector2};
 use crate::error::VisionError;
 
 /// Iterations stop when a step is smaller than this (px).
-const CONVERGED_STEP_PX: f64 = 1e-3;
+const CONVERGED_STEP_PX: f64 = 0.02;
 /// At most this many Gauss–Newton iterations.
-const MAX_ITERATIONS: usize = 10;
+const MAX_ITERATIONS: usize = 3;
 /// The refinement may move the estimate at most this far from its start (px); farther means
 /// it diverged, and the start is kept.
 const MAX_SHIFT_PX: f64 = 1.5;
@@ -33,8 +33,10 @@ pub struct SubpixelAligner {
     grad_y: Vec<f64>,
     /// Inverse of the 2×2 Gauss–Newton matrix Σ ∇T ∇Tᵀ.
     inverse_hessian: [[f64; 2]; 2],
-    /// Reused buffer of resampled image values.
-    warped: Vec<f64>,
+    /// Σ ∂T/∂x and Σ ∂T/∂y.
+    gradient_sums: (f64, f64),
+    /// Σ T·∂T/∂x and Σ T·∂T/∂y.
+    gradient_value_sums: (f64, f64),
 }
 
 impl SubpixelAligner {
@@ -80,6 +82,11 @@ impl SubpixelAligner {
         if !(det.is_finite() && det > 1e-9 * (a + c).powi(2).max(1e-300)) {
             return Err(VisionError::ConstantTemplate { variance: det });
         }
+        let gradient_sums = (grad_x.iter().sum(), grad_y.iter().sum());
+        let gradient_value_sums = (
+            grad_x.iter().zip(&values).map(|(g, v)| g * v).sum(),
+            grad_y.iter().zip(&values).map(|(g, v)| g * v).sum(),
+        );
         Ok(Self {
             width: w,
             height: h,
@@ -87,7 +94,8 @@ impl SubpixelAligner {
             grad_x,
             grad_y,
             inverse_hessian: [[c / det, -b / det], [-b / det, a / det]],
-            warped: vec![0.0; w * h],
+            gradient_sums,
+            gradient_value_sums,
         })
     }
 
@@ -108,17 +116,18 @@ impl SubpixelAligner {
             {
                 return top_left;
             }
-            self.resample(&frame, ox, oy);
-            let (mean, sd) = mean_sd(&self.warped);
-            if sd <= 0.0 {
+            // One pass: the resampled patch's sums and its products with the gradients. With
+            // Î = (W − mean)/sd, Σ ∇T·(Î − T) = (Σ ∇T·W − mean·Σ ∇T)/sd − Σ ∇T·T.
+            let sums = self.resample_sums(&frame, ox, oy);
+            let n = self.values.len() as f64;
+            let mean = sums.sum / n;
+            let var = sums.sum_sq / n - mean * mean;
+            if var <= 0.0 {
                 return top_left;
             }
-            let (mut bx, mut by) = (0.0, 0.0);
-            for i in 0..self.values.len() {
-                let e = (self.warped[i] - mean) / sd - self.values[i];
-                bx += self.grad_x[i] * e;
-                by += self.grad_y[i] * e;
-            }
+            let sd = var.sqrt();
+            let bx = (sums.gx_w - mean * self.gradient_sums.0) / sd - self.gradient_value_sums.0;
+            let by = (sums.gy_w - mean * self.gradient_sums.1) / sd - self.gradient_value_sums.1;
             let h = &self.inverse_hessian;
             let step = Vector2::<Px>::new(h[0][0] * bx + h[0][1] * by, h[1][0] * bx + h[1][1] * by);
             // Inverse compositional: the template's warp is inverted into the image's.
@@ -133,24 +142,47 @@ impl SubpixelAligner {
         p
     }
 
-    fn resample(&mut self, frame: &ImageView<'_, u8>, ox: f64, oy: f64) {
+    /// Bilinearly resamples the frame under the template's interior at offset `(ox, oy)` and
+    /// returns the sums an iteration needs (no buffer: the values are consumed as they come).
+    fn resample_sums(&self, frame: &ImageView<'_, u8>, ox: f64, oy: f64) -> PatchSums {
         let (x0, y0) = (ox.floor(), oy.floor());
-        let (fx, fy) = (ox - x0, oy - y0);
-        let (x0, y0) = (x0 as u32, y0 as u32);
+        let (fx, fy) = ((ox - x0) as f32, (oy - y0) as f32);
+        let (x0, y0) = (x0 as usize, y0 as u32);
         let (w00, w10, w01, w11) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
+        let mut sums = PatchSums::default();
         for y in 0..self.height {
-            let top = frame.row(y0 + y as u32);
-            let bottom = frame.row(y0 + y as u32 + 1);
-            let out = &mut self.warped[y * self.width..(y + 1) * self.width];
-            let x0 = x0 as usize;
-            for (x, o) in out.iter_mut().enumerate() {
-                *o = w00 * top[x0 + x] as f64
-                    + w10 * top[x0 + x + 1] as f64
-                    + w01 * bottom[x0 + x] as f64
-                    + w11 * bottom[x0 + x + 1] as f64;
+            let top = &frame.row(y0 + y as u32)[x0..x0 + self.width + 1];
+            let bottom = &frame.row(y0 + y as u32 + 1)[x0..x0 + self.width + 1];
+            let gx = &self.grad_x[y * self.width..(y + 1) * self.width];
+            let gy = &self.grad_y[y * self.width..(y + 1) * self.width];
+            // Row sums in f32 (at most a few hundred terms of 8-bit values), totals in f64.
+            let (mut s, mut q, mut a, mut b) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+            for x in 0..self.width {
+                let v = w00 * top[x] as f32
+                    + w10 * top[x + 1] as f32
+                    + w01 * bottom[x] as f32
+                    + w11 * bottom[x + 1] as f32;
+                s += v;
+                q += v * v;
+                a += gx[x] as f32 * v;
+                b += gy[x] as f32 * v;
             }
+            sums.sum += s as f64;
+            sums.sum_sq += q as f64;
+            sums.gx_w += a as f64;
+            sums.gy_w += b as f64;
         }
+        sums
     }
+}
+
+/// Sums over a resampled patch `W`: Σ W, Σ W², Σ ∂T/∂x·W, Σ ∂T/∂y·W.
+#[derive(Clone, Copy, Debug, Default)]
+struct PatchSums {
+    sum: f64,
+    sum_sq: f64,
+    gx_w: f64,
+    gy_w: f64,
 }
 
 fn mean_sd(values: &[f64]) -> (f64, f64) {

@@ -4,7 +4,7 @@
 //! that removes the seed's offset); ground truth is only compared with, never used.
 //!
 //! Measured (2026-12-14, DFTS 5x scene at 60 fps, 640x512, 400 frames per seed, 300 µm square
-//! at 300 µm/s): mean errors 0.18 / 0.12 / 0.23 px for seeds 5 / 7 / 11, 0.18 px over all,
+//! at 300 µm/s): mean errors 0.15 / 0.14 / 0.16 px for seeds 5 / 7 / 11, 0.15 px over all,
 //! no frame lost. Without anchoring the seed's offset stays: 0.68 px on seed 5.
 
 #![allow(clippy::unwrap_used)] // test code: a panic is the failure report
