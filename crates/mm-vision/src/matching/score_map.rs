@@ -131,16 +131,29 @@ impl ScoreMap {
         if self.scores.is_empty() {
             return None;
         }
-        let mut best_index = 0;
-        let mut best = self.method.goodness(self.scores[0]);
-        for (i, &s) in self.scores.iter().enumerate() {
-            let g = self.method.goodness(s);
-            // Strictly greater keeps the first of equal scores.
-            if g > best {
-                best = g;
-                best_index = i;
+        // Two passes, both cheap: the best value by a lane-parallel maximum (it vectorises,
+        // where a running arg-max does not), then the first position holding it, so equal
+        // scores still resolve to the first in row-major order.
+        const LANES: usize = 16;
+        let method = self.method;
+        let mut lanes = [f32::NEG_INFINITY; LANES];
+        let mut chunks = self.scores.chunks_exact(LANES);
+        for chunk in &mut chunks {
+            for (lane, &s) in lanes.iter_mut().zip(chunk) {
+                *lane = lane.max(method.goodness(s));
             }
         }
+        let best = chunks
+            .remainder()
+            .iter()
+            .fold(lanes.into_iter().fold(f32::NEG_INFINITY, f32::max), |m, &s| {
+                m.max(method.goodness(s))
+            });
+        let best_index = self
+            .scores
+            .iter()
+            .position(|&s| method.goodness(s) == best)
+            .unwrap_or(0);
         Some(((best_index % w) as u32, (best_index / w) as u32))
     }
 }
