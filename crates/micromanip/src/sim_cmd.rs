@@ -130,7 +130,8 @@ pub struct RecordOptions {
     pub focus_offset_um: f64,
 }
 
-fn positive(name: &str, value: Option<f64>) -> Result<Option<f64>> {
+/// `value` when absent or a finite positive number; otherwise an error naming the flag.
+pub(crate) fn positive(name: &str, value: Option<f64>) -> Result<Option<f64>> {
     match value {
         Some(v) if !(v.is_finite() && v > 0.0) => bail!("{name} must be a positive number, got {v}"),
         other => Ok(other),

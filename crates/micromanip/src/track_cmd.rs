@@ -17,7 +17,7 @@ use crate::detect_cmd::detector_by_name;
 use crate::input::read_frame;
 use crate::metrics::{accuracy, success_svg};
 use crate::output::prepare_dir;
-use crate::sim_cmd::load_config;
+use crate::sim_cmd::{load_config, positive};
 
 /// Frames between progress lines.
 const PROGRESS_EVERY: u64 = 100;
@@ -194,13 +194,6 @@ fn open_source(args: &TrackArgs) -> Result<(Source, String)> {
         }
         (None, None) => bail!("give --frames DIR (a recorded sequence) or --sim SCENE"),
         (Some(_), Some(_)) => bail!("give either --frames or --sim, not both"),
-    }
-}
-
-fn positive(name: &str, value: Option<f64>) -> Result<Option<f64>> {
-    match value {
-        Some(v) if !(v.is_finite() && v > 0.0) => bail!("{name} must be a positive number, got {v}"),
-        other => Ok(other),
     }
 }
 

@@ -3,8 +3,12 @@
 
 #![allow(clippy::unwrap_used)] // test code: a panic is the failure report
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
+
+use common::{micromanip, stderr};
 
 const WIDTH: u32 = 160;
 const HEIGHT: u32 = 128;
@@ -31,17 +35,6 @@ const EXPECTED: [(&str, &str); 17] = [
     ("imread/png_gray", "160x128"),
     ("kalman_cv4/filterpy/predict+update", "4x2"),
 ];
-
-fn micromanip(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_micromanip"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 /// Records 6 small DFTS frames into `dir/rec` and cuts a template around the tip of frame 0;
 /// returns the folder, the template and the true tips (x, y) of the frames.

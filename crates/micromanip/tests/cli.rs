@@ -2,28 +2,12 @@
 
 #![allow(clippy::unwrap_used)] // test code: a panic is the failure report
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
 use mm_core::{Frame, PixelFormat};
 use mm_rig::{Camera, ReplayCamera};
 
-fn micromanip(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_micromanip"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn write(dir: &Path, name: &str, text: &str) -> String {
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    p.to_str().unwrap().to_string()
-}
+use common::{micromanip, stderr, write};
 
 #[test]
 fn sim_config_prints_documented_toml_that_reads_back() {

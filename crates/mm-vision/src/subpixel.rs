@@ -27,8 +27,6 @@ const MAX_SHIFT_PX: f64 = 1.5;
 pub struct SubpixelAligner {
     width: usize,
     height: usize,
-    /// Normalised template samples of the interior (one-pixel border dropped for gradients).
-    values: Vec<f64>,
     grad_x: Vec<f64>,
     grad_y: Vec<f64>,
     /// Inverse of the 2×2 Gauss–Newton matrix Σ ∇T ∇Tᵀ.
@@ -90,7 +88,6 @@ impl SubpixelAligner {
         Ok(Self {
             width: w,
             height: h,
-            values,
             grad_x,
             grad_y,
             inverse_hessian: [[c / det, -b / det], [-b / det, a / det]],
@@ -119,7 +116,7 @@ impl SubpixelAligner {
             // One pass: the resampled patch's sums and its products with the gradients. With
             // Î = (W − mean)/sd, Σ ∇T·(Î − T) = (Σ ∇T·W − mean·Σ ∇T)/sd − Σ ∇T·T.
             let sums = self.resample_sums(&frame, ox, oy);
-            let n = self.values.len() as f64;
+            let n = (self.width * self.height) as f64;
             let mean = sums.sum / n;
             let var = sums.sum_sq / n - mean * mean;
             if var <= 0.0 {
