@@ -105,7 +105,7 @@ pub struct Frame {
     pub info: FrameInfo,
 }
 
-fn sample_count(width: u32, height: u32, channels: u32) -> Result<usize, CoreError> {
+pub(crate) fn sample_count(width: u32, height: u32, channels: u32) -> Result<usize, CoreError> {
     if width == 0 || height == 0 {
         return Err(CoreError::InvalidDimensions { width, height });
     }

@@ -11,6 +11,7 @@
 //!   transforms `a_from_b` from space `B` to `A`; compose with `*`, invert with `inverse`.
 //! - [`Frame`]: an owned camera image (8/16-bit grey or RGB) with index, timestamp and pixel
 //!   size; [`ImageView`] borrows a window of it.
+//! - [`LabelImage`]: instance masks (0 background, one id per object) from any segmenter.
 //! - [`Clock`]: where timestamps come from; [`RealClock`] and [`SimClock`].
 //!
 //! ## Conventions
@@ -38,11 +39,13 @@
 pub mod clock;
 pub mod error;
 pub mod frame;
+pub mod labels;
 pub mod transform;
 pub mod units;
 
 pub use clock::{Clock, RealClock, SimClock, Timestamp};
 pub use error::CoreError;
 pub use frame::{Frame, FrameInfo, ImageView, ImageViewMut, PixelFormat, PixelSize, Pixels};
+pub use labels::{LabelImage, LabelStats};
 pub use transform::{Affine2, Affine3, Rigid2, Rigid3, Similarity2, Similarity3};
 pub use units::{Point2, Point3, Px, Space, Um, Vector2, Vector3};

@@ -1,0 +1,2 @@
+//! # mm-calib: camera-robot calibration (skeleton)
+#![deny(missing_docs)]

@@ -1,0 +1,2 @@
+//! # mm-plan: cutting paths from cell masks (skeleton)
+#![deny(missing_docs)]
