@@ -4,7 +4,7 @@ use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use image::DynamicImage;
-use mm_core::{Frame, Pixels};
+use mm_core::{Frame, LabelImage, Pixels};
 
 /// Reads a PNG, TIFF or JPEG file as a frame: 8-bit grey, 16-bit grey or 8-bit RGB (alpha is
 /// dropped; other pixel types are refused, naming the file).
@@ -30,4 +30,44 @@ pub fn read_frame(path: &Path) -> Result<Frame> {
         ),
     };
     Frame::from_pixels(w, h, pixels).with_context(|| format!("image size: {}", path.display()))
+}
+
+/// Reads an instance label image (0 = background, one id per object) from an 8- or 16-bit
+/// single-channel PNG or TIFF, as Cellpose (`--save_png`/`--save_tif`) and StarDist write them.
+/// Colour, alpha or floating-point images are refused, naming the file: they are not labels.
+pub fn read_labels(path: &Path) -> Result<LabelImage> {
+    let image = image::ImageReader::open(path)
+        .with_context(|| format!("cannot open label image {}", path.display()))?
+        .with_guessed_format()
+        .with_context(|| format!("cannot read label image {}", path.display()))?
+        .decode()
+        .with_context(|| format!("cannot decode label image {}", path.display()))?;
+    let (w, h) = (image.width(), image.height());
+    let labels: Vec<u32> = match image {
+        DynamicImage::ImageLuma8(i) => i.into_raw().into_iter().map(u32::from).collect(),
+        DynamicImage::ImageLuma16(i) => i.into_raw().into_iter().map(u32::from).collect(),
+        other => bail!(
+            "not a label image: pixel type {:?}, but labels must be one integer channel \
+             (8- or 16-bit grey, 0 = background): {}",
+            other.color(),
+            path.display()
+        ),
+    };
+    LabelImage::from_vec(w, h, labels).with_context(|| format!("label image size: {}", path.display()))
+}
+
+/// Checks that a label image fits the image it segments and holds at least one object.
+pub fn check_labels_fit(labels: &LabelImage, width: u32, height: u32, path: &Path) -> Result<()> {
+    if (labels.width(), labels.height()) != (width, height) {
+        bail!(
+            "label image is {}x{} but the image it segments is {width}x{height}: {}",
+            labels.width(),
+            labels.height(),
+            path.display()
+        );
+    }
+    if labels.max_label() == 0 {
+        bail!("label image is empty (every pixel is background 0): {}", path.display());
+    }
+    Ok(())
 }

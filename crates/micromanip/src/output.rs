@@ -6,7 +6,7 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder};
-use mm_core::{Frame, Pixels};
+use mm_core::{Frame, LabelImage, Pixels};
 
 /// Makes `dir` ready for output: creates it, or accepts it when empty (or when `overwrite`).
 pub fn prepare_dir(dir: &Path, overwrite: bool) -> Result<()> {
@@ -63,13 +63,13 @@ pub fn write_png(frame: &Frame, path: &Path) -> Result<()> {
 }
 
 /// Writes a label image as 16-bit grey PNG (0 = background), as Cellpose and StarDist do.
-pub fn write_labels_png(labels: &[u32], width: u32, height: u32, path: &Path) -> Result<()> {
-    let max = labels.iter().copied().max().unwrap_or(0);
+pub fn write_labels_png(labels: &LabelImage, path: &Path) -> Result<()> {
+    let max = labels.max_label();
     if max > u16::MAX as u32 {
         bail!("{max} labels do not fit a 16-bit PNG: {}", path.display());
     }
-    let pixels = Pixels::Gray16(labels.iter().map(|&l| l as u16).collect());
-    let frame = Frame::from_pixels(width, height, pixels)
+    let pixels = Pixels::Gray16(labels.as_slice().iter().map(|&l| l as u16).collect());
+    let frame = Frame::from_pixels(labels.width(), labels.height(), pixels)
         .with_context(|| format!("label image size: {}", path.display()))?;
     write_png(&frame, path)
 }

@@ -5,7 +5,7 @@ use std::io::Write;
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use mm_core::{Frame, PixelFormat};
+use mm_core::{Frame, LabelImage, PixelFormat};
 use mm_rig::{Camera, Guarded, Manipulator};
 use mm_sim::motions::{MotionKind, MotionPlan, MotionScript};
 use mm_sim::{Scene, SimConfig, Simulator};
@@ -225,12 +225,9 @@ pub fn record(args: &SceneArgs, options: &RecordOptions, out: &Path, overwrite: 
         // In a subfolder, so the frame folder replays as frames only.
         let truth_dir = out.join("truth");
         fs::create_dir_all(&truth_dir).with_context(|| format!("cannot create {}", truth_dir.display()))?;
-        write_labels_png(
-            &labels,
-            frame.width(),
-            frame.height(),
-            &truth_dir.join("labels.png"),
-        )?;
+        let labels = LabelImage::from_vec(frame.width(), frame.height(), labels)
+            .context("simulator labels do not match the frame size")?;
+        write_labels_png(&labels, &truth_dir.join("labels.png"))?;
     }
     let stage_from_robot = truth.stage_from_robot();
     let m = stage_from_robot.matrix;
