@@ -27,8 +27,8 @@ const MAX_SHIFT_PX: f64 = 1.5;
 pub struct SubpixelAligner {
     width: usize,
     height: usize,
-    grad_x: Vec<f64>,
-    grad_y: Vec<f64>,
+    grad_x: Vec<f32>,
+    grad_y: Vec<f32>,
     /// Inverse of the 2×2 Gauss–Newton matrix Σ ∇T ∇Tᵀ.
     inverse_hessian: [[f64; 2]; 2],
     /// Σ ∂T/∂x and Σ ∂T/∂y.
@@ -63,7 +63,8 @@ impl SubpixelAligner {
             return Err(VisionError::ConstantTemplate { variance: 0.0 });
         }
         let values: Vec<f64> = raw.iter().map(|v| (v - mean) / sd).collect();
-        let (mut grad_x, mut grad_y) = (Vec::with_capacity(w * h), Vec::with_capacity(w * h));
+        let (mut grad_x, mut grad_y): (Vec<f64>, Vec<f64>) =
+            (Vec::with_capacity(w * h), Vec::with_capacity(w * h));
         for y in 1..th - 1 {
             for x in 1..tw - 1 {
                 grad_x.push(0.5 * (at(x + 1, y) - at(x - 1, y)) / sd);
@@ -88,8 +89,8 @@ impl SubpixelAligner {
         Ok(Self {
             width: w,
             height: h,
-            grad_x,
-            grad_y,
+            grad_x: grad_x.iter().map(|&g| g as f32).collect(),
+            grad_y: grad_y.iter().map(|&g| g as f32).collect(),
             inverse_hessian: [[c / det, -b / det], [-b / det, a / det]],
             gradient_sums,
             gradient_value_sums,
@@ -145,32 +146,82 @@ impl SubpixelAligner {
         let (x0, y0) = (ox.floor(), oy.floor());
         let (fx, fy) = ((ox - x0) as f32, (oy - y0) as f32);
         let (x0, y0) = (x0 as usize, y0 as u32);
-        let (w00, w10, w01, w11) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
+        let weights = BilinearWeights {
+            w00: (1.0 - fx) * (1.0 - fy),
+            w10: fx * (1.0 - fy),
+            w01: (1.0 - fx) * fy,
+            w11: fx * fy,
+        };
         let mut sums = PatchSums::default();
         for y in 0..self.height {
             let top = &frame.row(y0 + y as u32)[x0..x0 + self.width + 1];
             let bottom = &frame.row(y0 + y as u32 + 1)[x0..x0 + self.width + 1];
             let gx = &self.grad_x[y * self.width..(y + 1) * self.width];
             let gy = &self.grad_y[y * self.width..(y + 1) * self.width];
-            // Row sums in f32 (at most a few hundred terms of 8-bit values), totals in f64.
-            let (mut s, mut q, mut a, mut b) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
-            for x in 0..self.width {
-                let v = w00 * top[x] as f32
-                    + w10 * top[x + 1] as f32
-                    + w01 * bottom[x] as f32
-                    + w11 * bottom[x + 1] as f32;
-                s += v;
-                q += v * v;
-                a += gx[x] as f32 * v;
-                b += gy[x] as f32 * v;
-            }
-            sums.sum += s as f64;
-            sums.sum_sq += q as f64;
-            sums.gx_w += a as f64;
-            sums.gy_w += b as f64;
+            let row = row_sums(top, bottom, gx, gy, &weights);
+            sums.sum += row[0] as f64;
+            sums.sum_sq += row[1] as f64;
+            sums.gx_w += row[2] as f64;
+            sums.gy_w += row[3] as f64;
         }
         sums
     }
+}
+
+/// Bilinear weights of the four neighbours.
+#[derive(Clone, Copy, Debug)]
+struct BilinearWeights {
+    w00: f32,
+    w10: f32,
+    w01: f32,
+    w11: f32,
+}
+
+/// Lanes of the row accumulators: independent partial sums let the compiler vectorise the
+/// loop (a single running f32 sum cannot be reordered).
+const LANES: usize = 8;
+
+/// One row's Σ W, Σ W², Σ ∂T/∂x·W, Σ ∂T/∂y·W, in f32 (at most a few hundred terms of 8-bit
+/// values; the totals over rows are kept in f64).
+fn row_sums(top: &[u8], bottom: &[u8], gx: &[f32], gy: &[f32], k: &BilinearWeights) -> [f32; 4] {
+    let width = gx.len();
+    let sample = |x: usize| {
+        k.w00 * top[x] as f32
+            + k.w10 * top[x + 1] as f32
+            + k.w01 * bottom[x] as f32
+            + k.w11 * bottom[x + 1] as f32
+    };
+    let (mut s, mut q, mut a, mut b) = ([0.0f32; LANES], [0.0f32; LANES], [0.0f32; LANES], [0.0f32; LANES]);
+    let full = width - width % LANES;
+    for base in (0..full).step_by(LANES) {
+        let (t0, t1) = (&top[base..base + LANES], &top[base + 1..base + LANES + 1]);
+        let (b0, b1) = (&bottom[base..base + LANES], &bottom[base + 1..base + LANES + 1]);
+        let (gxs, gys) = (&gx[base..base + LANES], &gy[base..base + LANES]);
+        for lane in 0..LANES {
+            let v = k.w00 * t0[lane] as f32
+                + k.w10 * t1[lane] as f32
+                + k.w01 * b0[lane] as f32
+                + k.w11 * b1[lane] as f32;
+            s[lane] += v;
+            q[lane] += v * v;
+            a[lane] += gxs[lane] * v;
+            b[lane] += gys[lane] * v;
+        }
+    }
+    let mut out = [
+        s.iter().sum::<f32>(),
+        q.iter().sum(),
+        a.iter().sum(),
+        b.iter().sum(),
+    ];
+    for x in full..width {
+        let v = sample(x);
+        out[0] += v;
+        out[1] += v * v;
+        out[2] += gx[x] * v;
+        out[3] += gy[x] * v;
+    }
+    out
 }
 
 /// Sums over a resampled patch `W`: Σ W, Σ W², Σ ∂T/∂x·W, Σ ∂T/∂y·W.
