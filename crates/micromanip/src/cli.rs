@@ -65,6 +65,10 @@ pub struct TrackArgs {
     /// Tip template for --detector template (its centre is the tip).
     #[arg(long)]
     pub template: Option<PathBuf>,
+    /// The tool, for the geometric detector: steel (an opaque needle) or glass (a transparent
+    /// pipette, whose apex is faint near focus).
+    #[arg(long, default_value = "steel")]
+    pub tool: String,
     /// Frame rate of a recorded sequence without truth.json, for timestamps.
     #[arg(long, default_value_t = 30.0)]
     pub fps: f64,
@@ -93,6 +97,10 @@ pub struct DetectTipArgs {
     /// The earlier frame for --method motion-cue.
     #[arg(long)]
     pub previous: Option<PathBuf>,
+    /// The tool, for the geometric detector: steel (an opaque needle) or glass (a transparent
+    /// pipette, whose apex is faint near focus).
+    #[arg(long, default_value = "steel")]
+    pub tool: String,
 }
 
 /// Options shared by every simulator command.

@@ -12,10 +12,21 @@ use crate::input::read_frame;
 /// Detection methods `detect-tip` knows.
 const METHODS: &str = "geometric, template, motion-cue";
 
-/// A detector by name; `template` needs the template image.
-pub fn detector_by_name(name: &str, template: Option<&Frame>) -> Result<Box<dyn TipDetector>> {
+/// Geometric detector parameters for a tool kind (`--tool`).
+pub fn geometric_params_for(tool: &str) -> Result<GeometricParams> {
+    match tool {
+        "steel" => Ok(GeometricParams::default()),
+        "glass" => Ok(GeometricParams::glass_pipette()),
+        other => bail!("--tool {other:?} is not a tool kind; choose steel or glass"),
+    }
+}
+
+/// A detector by name; `template` needs the template image, `tool` (steel or glass) tunes the
+/// geometric detector.
+pub fn detector_by_name(name: &str, template: Option<&Frame>, tool: &str) -> Result<Box<dyn TipDetector>> {
+    let params = geometric_params_for(tool)?;
     Ok(match name {
-        "geometric" => Box::new(GeometricDetector::new(GeometricParams::default())?),
+        "geometric" => Box::new(GeometricDetector::new(params)?),
         "motion-cue" => Box::new(MotionCueTipDetector::new(MotionCueConfig::default())?),
         "template" => {
             let Some(t) = template else {
@@ -64,7 +75,7 @@ pub fn run(args: &DetectTipArgs) -> Result<()> {
                 Some(p) => Some(read_frame(p)?),
                 None => None,
             };
-            let mut detector = detector_by_name(name, template.as_ref())?;
+            let mut detector = detector_by_name(name, template.as_ref(), &args.tool)?;
             detector
                 .detect(&frame)
                 .with_context(|| format!("{name} detection in {}", args.image.display()))?

@@ -203,7 +203,8 @@ pub fn run(args: &TrackArgs) -> Result<()> {
         Some(p) => Some(read_frame(p)?),
         None => None,
     };
-    let mut detector = detector_by_name(&args.detector, template.as_ref()).context("--detector")?;
+    let mut detector =
+        detector_by_name(&args.detector, template.as_ref(), &args.tool).context("--detector")?;
     let (mut source, what) = open_source(args)?;
     prepare_dir(&args.out, args.overwrite)?;
     let trace_path = args.out.join("trace.csv");

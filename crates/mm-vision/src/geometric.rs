@@ -28,9 +28,8 @@ const WORKING_WIDTH_PX: f64 = 320.0;
 const BACKGROUND_FIT_PASSES: usize = 3;
 /// Robust standard deviation from the median absolute deviation of Gaussian noise.
 const MAD_TO_SIGMA: f64 = 1.4826;
-/// The tip is where the evidence rises to this fraction of the tool's contrast...
-const TIP_CONTRAST_FRACTION: f64 = 0.25;
-/// ...or this many noise sigmas above the background, whichever is higher.
+/// The tip is where the evidence rises to [`GeometricParams::tip_contrast_fraction`] of the
+/// tool's contrast, or this many noise sigmas above the background, whichever is higher.
 const TIP_NOISE_SIGMAS: f64 = 3.0;
 /// Passes of the centre-line correction across the axis.
 const CENTRE_LINE_ITERATIONS: usize = 2;
@@ -54,6 +53,12 @@ pub struct GeometricParams {
     pub min_area_fraction: f64,
     /// A component touches the border when it comes this close (working pixels).
     pub border_margin_px: usize,
+    /// The apex is where the evidence along the axis, coming in from outside, rises to this
+    /// fraction of the tool's contrast. The end of a thin, tapering tool fades out rather than
+    /// stopping, so a half-maximum level would land behind the apex: a quarter suits a steel
+    /// needle; a glass pipette's apex is fainter still (its contrast is lowest at focus), see
+    /// [`GeometricParams::glass_pipette`].
+    pub tip_contrast_fraction: f64,
 }
 
 impl Default for GeometricParams {
@@ -64,13 +69,28 @@ impl Default for GeometricParams {
             dark_fraction: 0.4,
             min_area_fraction: 2e-4,
             border_margin_px: 2,
+            tip_contrast_fraction: 0.25,
+        }
+    }
+}
+
+impl GeometricParams {
+    /// For a transparent glass pipette in bright field: the apex is taken at a tenth of the
+    /// tool's contrast. On the holypipette stacks this moved the in-focus apex 1–4 px closer
+    /// to the real tip and took the straight-line RMS of 10 commanded steps from 1.02 to
+    /// 0.74 px (`tests/geometric_detector.rs`); on a steel needle it would let noise ahead of
+    /// the tip pull the apex forward (DFTS scene mean error 0.32 → 0.58 px).
+    pub fn glass_pipette() -> Self {
+        Self {
+            tip_contrast_fraction: 0.1,
+            ..Self::default()
         }
     }
 }
 
 impl GeometricParams {
     fn validate(&self) -> Result<(), VisionError> {
-        let checks: [(&'static str, f64, bool, &'static str); 4] = [
+        let checks: [(&'static str, f64, bool, &'static str); 5] = [
             (
                 "threshold_sigmas",
                 self.threshold_sigmas,
@@ -87,6 +107,12 @@ impl GeometricParams {
                 "dark_fraction",
                 self.dark_fraction,
                 self.dark_fraction > 0.0 && self.dark_fraction < 1.0,
+                "must be in (0, 1)",
+            ),
+            (
+                "tip_contrast_fraction",
+                self.tip_contrast_fraction,
+                self.tip_contrast_fraction > 0.0 && self.tip_contrast_fraction < 1.0,
                 "must be in (0, 1)",
             ),
             (
@@ -400,7 +426,11 @@ impl GeometricDetector {
         // Far enough out that the background is measured beyond even a faint apex that the
         // working scale missed.
         let reach = 6.0 * scale as f64 + 12.0;
-        let steps = (2.0 * reach / PROFILE_STEP_PX) as usize + 1;
+        // Twice as far ahead: a faint apex the working scale cut off from the tool (a glass
+        // tip near focus) lies ahead of the coarse end, and the background must be measured
+        // beyond it.
+        let ahead = 2.0 * reach;
+        let steps = ((ahead + reach) / PROFILE_STEP_PX) as usize + 1;
         let normal = (-axis.1, axis.0);
         let sample = |t: f64| -> f64 {
             PROFILE_PERPENDICULAR_PX
@@ -415,7 +445,7 @@ impl GeometricDetector {
                 .fold(0.0, f64::max)
         };
         let profile: Vec<(f64, f64)> = (0..steps)
-            .map(|k| -reach + k as f64 * PROFILE_STEP_PX)
+            .map(|k| -ahead + k as f64 * PROFILE_STEP_PX)
             .map(|t| (t, sample(t)))
             .collect();
         let median_of = |lo: f64, hi: f64| {
@@ -428,7 +458,7 @@ impl GeometricDetector {
             v.get(v.len() / 2).copied().unwrap_or(0.0)
         };
         let inside = median_of(scale as f64 + 1.0, reach);
-        let outside = median_of(-reach, -0.5 * reach);
+        let outside = median_of(-ahead, -reach);
         // Noise of the evidence beyond the tip (robust), so the crossing level sits above it.
         let mut beyond: Vec<f64> = profile
             .iter()
@@ -437,10 +467,9 @@ impl GeometricDetector {
             .collect();
         beyond.sort_by(f64::total_cmp);
         let noise = MAD_TO_SIGMA * beyond.get(beyond.len() / 2).copied().unwrap_or(0.0);
-        // The end of a thin, tapering tool fades out rather than stopping: a half-maximum level
-        // would land behind the apex, so cross at a quarter of the contrast (or just above the
-        // noise), coming in from outside.
-        let level = outside + (TIP_CONTRAST_FRACTION * (inside - outside)).max(TIP_NOISE_SIGMAS * noise);
+        // Cross at a fraction of the contrast (or just above the noise), coming in from outside.
+        let fraction = self.params.tip_contrast_fraction;
+        let level = outside + (fraction * (inside - outside)).max(TIP_NOISE_SIGMAS * noise);
         let run = (1.0 / PROFILE_STEP_PX) as usize;
         let mut tip_t = 0.0;
         for k in 1..profile.len().saturating_sub(run) {

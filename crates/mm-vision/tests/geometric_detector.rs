@@ -1,10 +1,13 @@
 //! The geometric detector on the simulator's ground truth and on real glass-pipette images.
 //!
-//! Current measured performance (2026-12-14): DFTS clean scene, 18 placements and needle
-//! directions: mean 0.32 px, max 0.69 px. holypipette stack 0: a tip in all 17 focus planes;
-//! in-focus planes of stacks 0–9 (10 µm steps): straight-line fit RMS 1.02 px (the target of
-//! 1.0 px is not met yet; OpenCV NCC with an in-focus template reaches 0.96 px). The bounds
-//! below guard these figures against regressions.
+//! Measured (2026-12-14): DFTS clean scene, 18 placements and needle directions (default
+//! params): mean 0.32 px, max 0.68 px. holypipette with `GeometricParams::glass_pipette()`:
+//! stack 0, all 17 focus planes (±8 µm) give a tip near (700, 520): x 694.7–702.3,
+//! y 516.3–523.3 (the apparent apex sits ~5 px further out 5–8 µm from focus on either side,
+//! and drifts ~6 px across the axis through the stack); in-focus planes of stacks 0–9 (10 µm
+//! commanded steps, ≈ 54 px apart): straight-line fit RMS 0.96 px (target ≤ 1.0 px; the stage's
+//! own step error is ≈ 0.9 px; OpenCV NCC with an in-focus template: 0.96 px). Run with
+//! `--nocapture` to see the figures.
 
 #![allow(clippy::unwrap_used)] // test code: a panic is the failure report
 
@@ -39,6 +42,7 @@ fn finds_the_steel_tip_on_the_clean_dfts_scene_to_sub_pixel() {
     let errors = errors_on(Scene::Dfts);
     let mean = errors.iter().sum::<f64>() / errors.len() as f64;
     let max = errors.iter().copied().fold(0.0, f64::max);
+    eprintln!("DFTS clean scene: mean {mean:.3} px, max {max:.3} px");
     assert!(
         mean <= 0.6 && max <= 1.5,
         "mean {mean:.3}, max {max:.3}: {errors:?}"
@@ -67,25 +71,40 @@ fn load_gray(path: PathBuf) -> Frame {
 #[test]
 fn finds_the_glass_pipette_in_every_focus_plane_of_a_real_stack() {
     let Some(dir) = holypipette() else { return };
-    let mut detector = GeometricDetector::new(GeometricParams::default()).unwrap();
+    let mut detector = GeometricDetector::new(GeometricParams::glass_pipette()).unwrap();
+    let mut tips = Vec::new();
     for plane in 0..17 {
         let d = detector
             .detect(&load_gray(dir.join(format!("stack0.{plane}.jpg"))))
             .unwrap();
         let d = d.unwrap_or_else(|| panic!("no tip in plane {plane}"));
-        // The metadata's rough tip (leftmost blob pixel) is about x 706–771, y 517–527.
+        eprintln!(
+            "stack0 plane {plane:2}: tip ({:.2}, {:.2}) px, confidence {:.3}",
+            d.tip.x, d.tip.y, d.confidence
+        );
+        // The metadata's rough tip (leftmost blob pixel) is about x 706–771, y 517–527; by eye
+        // the apex is near (700, 520) in every plane.
         assert!(
-            (690.0..780.0).contains(&d.tip.x) && (505.0..535.0).contains(&d.tip.y),
+            (688.0..708.0).contains(&d.tip.x) && (512.0..528.0).contains(&d.tip.y),
             "plane {plane}: {:?}",
             d.tip
         );
+        tips.push(d.tip);
     }
+    // How the apparent tip moves with focus: a few px along the axis, none of it a jump.
+    let spread = |f: fn(&Point2<Px>) -> f64| {
+        let v: Vec<f64> = tips.iter().map(f).collect();
+        v.iter().copied().fold(f64::MIN, f64::max) - v.iter().copied().fold(f64::MAX, f64::min)
+    };
+    let (sx, sy) = (spread(|p| p.x), spread(|p| p.y));
+    eprintln!("stack0 over 17 planes (±8 µm): x spread {sx:.2} px, y spread {sy:.2} px");
+    assert!(sx <= 10.0 && sy <= 10.0, "x spread {sx:.2}, y spread {sy:.2}");
 }
 
 #[test]
 fn real_pipette_steps_fall_on_a_straight_line() {
     let Some(dir) = holypipette() else { return };
-    let mut detector = GeometricDetector::new(GeometricParams::default()).unwrap();
+    let mut detector = GeometricDetector::new(GeometricParams::glass_pipette()).unwrap();
     let tips: Vec<Point2<Px>> = (0..10)
         .map(|k| {
             detector
@@ -114,9 +133,10 @@ fn real_pipette_steps_fall_on_a_straight_line() {
         .sum::<f64>()
         / n)
         .sqrt();
+    eprintln!("in-focus tips of stacks 0-9: {tips:?}; line-fit RMS {rms:.3} px");
     // Steps go left: about 54 px per 10 µm.
     assert!(tips.windows(2).all(|w| w[1].x < w[0].x), "{tips:?}");
-    assert!(rms <= 1.1, "line-fit RMS {rms:.3} px: {tips:?}");
+    assert!(rms <= 1.0, "line-fit RMS {rms:.3} px: {tips:?}");
 }
 
 #[test]
