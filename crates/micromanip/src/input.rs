@@ -67,7 +67,10 @@ pub fn check_labels_fit(labels: &LabelImage, width: u32, height: u32, path: &Pat
         );
     }
     if labels.max_label() == 0 {
-        bail!("label image is empty (every pixel is background 0): {}", path.display());
+        bail!(
+            "label image is empty (every pixel is background 0): {}",
+            path.display()
+        );
     }
     Ok(())
 }

@@ -84,7 +84,8 @@ impl LabelImage {
 
     /// Label at column `x`, row `y`; `None` outside the image.
     pub fn get(&self, x: u32, y: u32) -> Option<u32> {
-        (x < self.width && y < self.height).then(|| self.labels[y as usize * self.width as usize + x as usize])
+        (x < self.width && y < self.height)
+            .then(|| self.labels[y as usize * self.width as usize + x as usize])
     }
 
     /// Sets the label at column `x`, row `y`; does nothing outside the image.
@@ -175,7 +176,11 @@ mod tests {
     fn wrong_buffer_size_is_an_error() {
         assert!(matches!(
             LabelImage::from_vec(3, 3, vec![0; 8]),
-            Err(CoreError::BufferSize { expected: 9, actual: 8, .. })
+            Err(CoreError::BufferSize {
+                expected: 9,
+                actual: 8,
+                ..
+            })
         ));
         assert!(LabelImage::zeros(0, 3).is_err());
         assert_eq!(LabelImage::zeros(2, 2).unwrap().get(2, 0), None);
