@@ -1,0 +1,2 @@
+//! # mm-control: controllers (skeleton)
+#![deny(missing_docs)]
