@@ -2,8 +2,9 @@
 //! paper eq. 8–10).
 //!
 //! Each frame: predict the tip with the constant-velocity filter to the frame's timestamp,
-//! search a window centred on the prediction for the template by zero-mean NCC (DFTS eq. 4),
-//! and
+//! search a window centred on the prediction for the template by zero-mean NCC (DFTS eq. 4) —
+//! first by hill climbing from the prediction, and only when that ends below `refresh_score`
+//! by the full coarse-to-fine search of the window — and
 //! - if the best score reaches `lost_score`, take its sub-pixel position as the measurement and
 //!   update the filter;
 //! - otherwise report [`TrackState::Lost`] (the tip is occluded or has left the view): no
@@ -246,7 +247,15 @@ impl Tracker {
         let predicted = self.kalman.state().map(|s| s.position).unwrap_or_default();
         let side = self.params.window_size_px;
         let window = SearchWindow::centred(predicted - self.tip_offset, side, side)?;
-        let found = self.matcher.best_in_window(frame, &self.template, window);
+        // Climb from the prediction first; only a weak result pays for the full window search
+        // (the tip moved unexpectedly, or the climb stopped on a side peak).
+        let climbed =
+            self.matcher
+                .climb_in_window(frame, &self.template, window, predicted - self.tip_offset);
+        let found = match climbed {
+            Ok(m) if m.score >= self.params.refresh_score => Ok(m),
+            _ => self.matcher.best_in_window(frame, &self.template, window),
+        };
         // A window pushed entirely off the frame (the tip left the view) is "not found", not an
         // error of the caller's.
         let best = match found {

@@ -410,6 +410,36 @@ impl Matcher {
     }
 }
 
+impl Matcher {
+    /// The local optimum of the exact score reached by hill climbing from the placement whose
+    /// centre is nearest `centre` (clamped into `window`, itself clipped to the frame). Much
+    /// cheaper than [`Matcher::best_in_window`] and right whenever `centre` lies on the slope of
+    /// the true peak, e.g. a good motion prediction in tracking; a caller that cannot be sure
+    /// checks the score and falls back to the full window search.
+    pub fn climb_in_window(
+        &mut self,
+        frame: ImageView<'_, u8>,
+        template: &Template,
+        window: SearchWindow,
+        centre: Point2<Px>,
+    ) -> Result<Match, VisionError> {
+        if !centre.is_finite() {
+            return Err(VisionError::InvalidParameter {
+                name: "centre",
+                value: if centre.x.is_finite() { centre.y } else { centre.x },
+                reason: "must be finite",
+            });
+        }
+        let area = self.window_area(&frame, template, window)?;
+        let top_left = centre - template.centre_offset();
+        let start = (
+            top_left.x.round() as i64 - i64::from(area.origin.x),
+            top_left.y.round() as i64 - i64::from(area.origin.y),
+        );
+        Ok(self.climb_from(&area.view, template, area.origin, start))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -457,6 +487,29 @@ mod tests {
                 (smooth + f64::from(hash)).clamp(0.0, 255.0) as u8
             })
             .collect()
+    }
+
+    #[test]
+    fn climbing_from_near_the_peak_finds_the_window_search_result() {
+        let (w, h) = (96, 80);
+        let pixels = textured(w, h, 5);
+        let frame = ImageView::from_slice(&pixels, w, h, 1).unwrap();
+        let template = Template::new(frame.sub(40, 30, 16, 16).unwrap()).unwrap();
+        let truth = Point2::<Px>::new(47.5, 37.5);
+        let window = SearchWindow::centred(truth, 48, 48).unwrap();
+        let mut matcher = Matcher::new(Method::CcoeffNormed);
+        let full = matcher.best_in_window(frame, &template, window).unwrap();
+        for (dx, dy) in [(0.0, 0.0), (1.2, -0.8), (-2.0, 1.0)] {
+            let start = Point2::new(truth.x + dx, truth.y + dy);
+            let climbed = matcher.climb_in_window(frame, &template, window, start).unwrap();
+            assert_eq!(climbed.top_left, full.top_left, "from {start:?}");
+            assert!((climbed.score - full.score).abs() < 1e-12);
+        }
+        let nan = Point2::new(f64::NAN, 1.0);
+        assert!(matches!(
+            matcher.climb_in_window(frame, &template, window, nan),
+            Err(VisionError::InvalidParameter { name: "centre", .. })
+        ));
     }
 
     #[test]

@@ -312,6 +312,30 @@ impl Matcher {
     }
 
     /// Coarse-to-fine search of `area`; `fft_size` is the level-0 FFT size serving it.
+    /// Hill-climbs at full resolution from `start` (a top-left placement in `area`'s
+    /// coordinates, clamped into the valid range) to a local optimum; see [`climb`].
+    pub(super) fn climb_from(
+        &mut self,
+        area: &ImageView<'_, u8>,
+        template: &Template,
+        origin: PixelOffset,
+        start: (i64, i64),
+    ) -> Match {
+        let tpl = template.base();
+        let max_x = i64::from(area.width() - tpl.width);
+        let max_y = i64::from(area.height() - tpl.height);
+        let (x, y) = (start.0.clamp(0, max_x) as u32, start.1.clamp(0, max_y) as u32);
+        let best = climb(&mut self.memo, self.method, area, tpl, (x, y), POLISH_RADIUS);
+        make_match(
+            origin,
+            best.x,
+            best.y,
+            best.score,
+            &best.neighbourhood,
+            (template.width(), template.height()),
+        )
+    }
+
     pub(super) fn search(
         &mut self,
         area: &ImageView<'_, u8>,
