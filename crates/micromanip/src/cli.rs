@@ -25,6 +25,11 @@ pub enum Command {
     Bench(BenchCommand),
     /// Find the tool tip in an image and print {"x_px", "y_px", "confidence"} as JSON.
     DetectTip(DetectTipArgs),
+    /// Marker-free camera-robot calibration on the simulator: find the tip, move it through a
+    /// calibration trajectory, fit every method (SVDT, QT, Umeyama, affine, with and without
+    /// the Kalman filter, robust variants), validate on fresh 50 µm rectangle and circle
+    /// trajectories; write calib.toml, report.json, table.md and boxplot.svg.
+    Calibrate(CalibrateArgs),
     /// Detect the tip, then track it frame by frame (NCC template + Kalman filter); write
     /// trace.csv and, where ground truth exists, metrics.json and success.svg.
     Track(TrackArgs),
@@ -72,6 +77,50 @@ pub struct TrackArgs {
     /// Frame rate of a recorded sequence without truth.json, for timestamps.
     #[arg(long, default_value_t = 30.0)]
     pub fps: f64,
+    /// Output folder (must not exist, or be empty, unless --overwrite).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write into a non-empty folder.
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+/// `micromanip calibrate ...`
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// Simulator scene: tissue, dfts, clutter or pipette. Unless --config says otherwise, the
+    /// tip starts in focus 1 µm above the specimen (calibration must not cut it).
+    #[arg(long)]
+    pub sim: String,
+    /// Simulator seed.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Simulator config (TOML over the scene's defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Calibration trajectory: rectangle (4x4 steps), circle (16 points), grid (5x5), cross.
+    #[arg(long, default_value = "rectangle")]
+    pub trajectory: String,
+    /// Step between calibration points, µm; shrunk so the trajectory fits the view.
+    #[arg(long, default_value_t = 50.0, allow_negative_numbers = true)]
+    pub step_um: f64,
+    /// Path speed of the moves, µm/s (default: half the view per second).
+    #[arg(long, allow_negative_numbers = true)]
+    pub speed_um_per_s: Option<f64>,
+    /// Frames to wait after a move has ended before measuring.
+    #[arg(long, default_value_t = 15)]
+    pub settle_frames: u32,
+    /// Every point is approached from this far below it in x and y, µm, so the backlash is
+    /// taken up the same way each time (0: move straight there).
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
+    pub approach_um: f64,
+    /// Still frames whose tip measurements are averaged per point.
+    #[arg(long, default_value_t = 5)]
+    pub average_frames: u32,
+    /// How the tip is found first: motion-cue (the tool makes a small seeking square) or
+    /// geometric.
+    #[arg(long, default_value = "motion-cue")]
+    pub detector: String,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,

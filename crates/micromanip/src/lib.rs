@@ -11,11 +11,15 @@
 //! - [`bench_cmd`]: `micromanip bench sim`, JSON lines for side-by-side timing.
 //! - [`detect_cmd`]: `micromanip detect-tip`, the tip in one image as JSON.
 //! - [`track_cmd`]: `micromanip track`, detection then tracking, with accuracy metrics.
+//! - [`calibrate_cmd`]: `micromanip calibrate`, marker-free camera-robot calibration.
+//! - [`follow`]: detector + tracker, the tip in every frame.
 
 pub mod bench_cmd;
 pub mod bench_vision;
+pub mod calibrate_cmd;
 pub mod cli;
 pub mod detect_cmd;
+pub mod follow;
 pub mod input;
 pub mod metrics;
 pub mod output;
@@ -46,6 +50,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::Bench(bench) => bench_cmd::run(bench),
         cli::Command::DetectTip(args) => detect_cmd::run(&args),
         cli::Command::Track(args) => track_cmd::run(&args),
+        cli::Command::Calibrate(args) => calibrate_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

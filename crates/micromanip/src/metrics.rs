@@ -171,6 +171,73 @@ fn escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 
+/// Box plots, one per row: `[min, q1, median, q3, max]` on a shared linear axis from 0 (the
+/// dissection paper's Fig. 9 style), as a self-contained SVG.
+pub fn boxplot_svg(rows: &[(String, [f64; 5])], title: &str) -> String {
+    const W: f64 = 560.0;
+    const LEFT: f64 = 130.0;
+    const RIGHT: f64 = 20.0;
+    const TOP: f64 = 30.0;
+    const ROW: f64 = 26.0;
+    const BOTTOM: f64 = 40.0;
+    let h = TOP + ROW * rows.len() as f64 + BOTTOM;
+    let top_value = rows
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max)
+        .max(1e-3);
+    let x = |v: f64| LEFT + (W - LEFT - RIGHT) * (v / top_value).clamp(0.0, 1.0);
+    let mut svg = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{W}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"11\">\n\
+         <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
+         <text x=\"{}\" y=\"18\" text-anchor=\"middle\" font-size=\"13\">{}</text>\n",
+        W / 2.0,
+        escape(title)
+    );
+    for (i, (name, [min, q1, median, q3, max])) in rows.iter().enumerate() {
+        let y = TOP + ROW * i as f64 + ROW / 2.0;
+        svg.push_str(&format!(
+            "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">{}</text>\n\
+             <line x1=\"{:.1}\" y1=\"{y}\" x2=\"{:.1}\" y2=\"{y}\" stroke=\"black\"/>\n\
+             <rect x=\"{:.1}\" y=\"{}\" width=\"{:.1}\" height=\"{}\" fill=\"#9ecae1\" stroke=\"black\"/>\n\
+             <line x1=\"{:.1}\" y1=\"{}\" x2=\"{:.1}\" y2=\"{}\" stroke=\"black\" stroke-width=\"2\"/>\n",
+            LEFT - 8.0,
+            y + 4.0,
+            escape(name),
+            x(*min),
+            x(*max),
+            x(*q1),
+            y - 8.0,
+            (x(*q3) - x(*q1)).max(1.0),
+            16.0,
+            x(*median),
+            y - 8.0,
+            x(*median),
+            y + 8.0,
+        ));
+    }
+    let axis_y = TOP + ROW * rows.len() as f64 + 6.0;
+    svg.push_str(&format!(
+        "<line x1=\"{LEFT}\" y1=\"{axis_y}\" x2=\"{}\" y2=\"{axis_y}\" stroke=\"black\"/>\n",
+        W - RIGHT
+    ));
+    for k in 0..=4 {
+        let v = top_value * f64::from(k) / 4.0;
+        svg.push_str(&format!(
+            "<text x=\"{:.1}\" y=\"{}\" text-anchor=\"middle\">{v:.2}</text>\n",
+            x(v),
+            axis_y + 16.0
+        ));
+    }
+    svg.push_str(&format!(
+        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">error, µm</text>\n</svg>\n",
+        (LEFT + W - RIGHT) / 2.0,
+        axis_y + 32.0
+    ));
+    svg
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

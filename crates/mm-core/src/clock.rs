@@ -132,9 +132,48 @@ impl Clock for SimClock {
     }
 }
 
+/// The current UTC date and time as ISO 8601 (`2026-12-14T20:43:20Z`), for file metadata
+/// such as a calibration's date; never for timing (use a [`Clock`]).
+#[allow(clippy::disallowed_methods)] // The one place allowed to read the system clock.
+pub fn utc_now_iso8601() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    iso8601_from_unix_secs(secs)
+}
+
+/// Formats seconds since 1970-01-01 UTC as ISO 8601 (proleptic Gregorian calendar).
+pub fn iso8601_from_unix_secs(secs: u64) -> String {
+    let days = (secs / 86_400) as i64;
+    let rem = secs % 86_400;
+    // Howard Hinnant's days-from-civil inverse.
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        (rem / 60) % 60,
+        rem % 60
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn iso8601_dates_match_known_instants() {
+        assert_eq!(iso8601_from_unix_secs(0), "1970-01-01T00:00:00Z");
+        assert_eq!(iso8601_from_unix_secs(951_782_400), "2000-02-29T00:00:00Z");
+        assert_eq!(iso8601_from_unix_secs(1_797_280_999), "2026-12-14T20:43:19Z");
+    }
 
     #[test]
     fn sim_clock_is_shared_between_clones() {

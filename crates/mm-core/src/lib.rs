@@ -43,7 +43,7 @@ pub mod labels;
 pub mod transform;
 pub mod units;
 
-pub use clock::{Clock, RealClock, SimClock, Timestamp};
+pub use clock::{utc_now_iso8601, Clock, RealClock, SimClock, Timestamp};
 pub use error::CoreError;
 pub use frame::{Frame, FrameInfo, ImageView, ImageViewMut, PixelFormat, PixelSize, Pixels};
 pub use labels::{LabelImage, LabelStats};
