@@ -2,8 +2,9 @@
 //!
 //! Budgets: the motion-cue detector ≤ 3 ms a frame (OpenCV's `absdiff` + `cornerHarris` +
 //! `argmax` ≈ 6 ms on this kind of machine, `/work/shared/bench`); the 5×5 blur near OpenCV's
-//! 0.3–0.6 ms. Inputs are simulator frames of the clean DFTS scene with the needle moving, built
-//! here; the detector is fed them in order, cycling, as a camera would.
+//! 0.3–0.6 ms. Inputs are simulator frames of the clean DFTS scene with the needle moving (and,
+//! for the high-magnification preset, of the 40x tissue scene), built here; the detector is fed
+//! them in order, cycling, as a camera would.
 #![allow(clippy::unwrap_used)]
 
 use divan::{black_box, Bencher};
@@ -23,6 +24,8 @@ fn main() {
 const FRAMES: usize = 24;
 /// Frame interval at 30 fps, ns.
 const FRAME_NS: u64 = 33_333_333;
+/// Frame interval at 60 fps, ns.
+const TISSUE_FRAME_NS: u64 = 16_666_667;
 
 /// A 1280×1024 DFTS sequence with the needle moving at 200 µm/s (≈ 2 px a frame).
 fn dfts_sequence() -> Vec<Vec<u8>> {
@@ -40,6 +43,30 @@ fn dfts_sequence() -> Vec<Vec<u8>> {
         .map(|_| {
             camera.grab(&mut frame).unwrap();
             frame.gray8().unwrap().rows().flatten().copied().collect()
+        })
+        .collect()
+}
+
+/// A 1280×1024 tissue sequence at 40x (luma of the colour camera), the tip near focus moving
+/// at 30 µm/s (≈ 2.5 px a frame at 60 fps).
+fn tissue_sequence() -> Vec<Vec<u8>> {
+    let mut config = SimConfig::for_scene(Scene::Tissue);
+    config.manipulator.start_focus_offset_um = 0.0;
+    let sim = Simulator::new(config, 7).unwrap();
+    let mut camera = sim.camera();
+    let mut arm = sim.manipulator();
+    let mut frame = Frame::new(1, 1, PixelFormat::Rgb8).unwrap();
+    camera.grab(&mut frame).unwrap();
+    arm.move_by(Vector3::new(-30.0, 15.0, 0.0), 30.0).unwrap();
+    for _ in 0..5 {
+        camera.grab(&mut frame).unwrap();
+    }
+    let mut luma = Vec::new();
+    (0..FRAMES)
+        .map(|_| {
+            camera.grab(&mut frame).unwrap();
+            frame.luma8_into(&mut luma);
+            luma.clone()
         })
         .collect()
 }
@@ -71,6 +98,27 @@ fn motion_cue_1280x1024(bencher: Bencher, refinement: &str) {
         let f = &frames[index % FRAMES];
         let report = detector
             .push(&view(f), Timestamp::from_nanos(index as u64 * FRAME_NS))
+            .unwrap();
+        index += 1;
+        black_box(report)
+    });
+}
+
+/// The high-magnification preset (grey-level noise test, axis from the silhouette) on tissue.
+#[divan::bench]
+fn motion_cue_tissue_40x_1280x1024(bencher: Bencher) {
+    let frames = tissue_sequence();
+    let mut detector = MotionCueDetector::new(MotionCueConfig::high_magnification()).unwrap();
+    for (i, f) in frames.iter().enumerate() {
+        detector
+            .push(&view(f), Timestamp::from_nanos(i as u64 * TISSUE_FRAME_NS))
+            .unwrap();
+    }
+    let mut index = FRAMES;
+    bencher.bench_local(|| {
+        let f = &frames[index % FRAMES];
+        let report = detector
+            .push(&view(f), Timestamp::from_nanos(index as u64 * TISSUE_FRAME_NS))
             .unwrap();
         index += 1;
         black_box(report)

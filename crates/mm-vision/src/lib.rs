@@ -15,6 +15,8 @@
 //! - [`tracker::Tracker`]: window search around the Kalman prediction, `Lost` below a score,
 //!   sub-pixel by direct alignment ([`subpixel::SubpixelAligner`]).
 //! - [`kalman::KalmanFilter`]: the 2-D constant-velocity filter (dissection paper eq. 8–10).
+//! - [`background::Darkening`]: leaky-maximum background and darkening image `1 − G/B`, which
+//!   removes a static specimen's texture so the tracker follows the tool (tissue at 40x).
 //! - [`filters`] (5x5 Gaussian as OpenCV, Sobel, differences), [`harris::Harris`] (as
 //!   `cv2.cornerHarris`), [`integral::IntegralImage`], [`pyramid::Pyramid`]: the primitives.
 //!
@@ -48,6 +50,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod background;
 pub mod detect;
 pub mod error;
 pub mod filters;

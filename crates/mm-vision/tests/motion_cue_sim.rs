@@ -226,3 +226,105 @@ fn survey_many_seeds_and_speeds() {
         }
     }
 }
+
+/// The tissue scene at 40x (0.203 µm/px, 60 fps, colour camera fed as luma) with the
+/// high-magnification preset: a 30 µm square at 20 µm/s, the tip within ±0.8 µm of focus, 9
+/// runs of 400 frames. Run with `cargo test --profile ci -p mm-vision --test motion_cue_sim
+/// survey_tissue_40x -- --ignored --nocapture` (about 20 s). Last run: while the tip cuts the
+/// section, estimates on 62 % of the pairs, mean 0.87 px (median 0.71, 90th percentile 1.48,
+/// max 67 px once), 99.9 % within 5 px, consensus mean 0.71 px; the error lies along the axis
+/// (apex 0.63 px behind the true one, median; lateral 0.03 px), from the groove the tip cuts.
+/// With the focal plane and the tip 1.5 µm above the section (not cutting): 0.24 px, 100 %
+/// within 5 px, consensus 0.24 px. `tests/tracking_tissue.rs` asserts on the same scene.
+#[test]
+#[ignore]
+fn survey_tissue_40x() {
+    const SQUARE_UM: f64 = 30.0;
+    const SPEED_UM_PER_S: f64 = 20.0;
+    const TISSUE_FRAMES: u64 = 400;
+    const HOVER_UM: f64 = 1.5;
+    for hovering in [false, true] {
+        let mut outcome = Outcome::default();
+        let (mut along, mut lateral) = (Vec::new(), Vec::new());
+        for seed in [5, 7, 11] {
+            for focus_offset_um in [-0.8, 0.0, 0.8] {
+                let mut config = SimConfig::for_scene(Scene::Tissue);
+                config.camera.width_px = WIDTH_PX;
+                config.camera.height_px = HEIGHT_PX;
+                config.manipulator.start_focus_offset_um = focus_offset_um;
+                if hovering {
+                    config.optics.focal_plane_z_um = config.specimen.thickness_um + HOVER_UM;
+                }
+                let fps = config.camera.fps;
+                let sim = Simulator::new(config, seed).unwrap();
+                let truth = sim.ground_truth();
+                let mut camera = sim.camera();
+                let device = sim.manipulator();
+                let limits = device.limits();
+                let mut arm = Guarded::new(device, limits).unwrap();
+                let plan = MotionPlan {
+                    kind: MotionKind::Square,
+                    size_um: SQUARE_UM,
+                    speed_um_per_s: SPEED_UM_PER_S,
+                    grid_points: 2,
+                    settle_frames: 0,
+                };
+                let mut script = MotionScript::new(plan, arm.position().unwrap());
+                let config = MotionCueConfig::for_pixel_size(sim.um_per_px()).unwrap();
+                let mut detector = MotionCueDetector::new(config).unwrap();
+                let mut frame = Frame::new(1, 1, PixelFormat::Rgb8).unwrap();
+                let mut luma = Vec::new();
+                // The needle's axis in the image, tip direction (evaluation only).
+                let azimuth = SimConfig::for_scene(Scene::Tissue)
+                    .needle
+                    .azimuth_deg
+                    .to_radians();
+                let u = (-azimuth.cos(), -azimuth.sin());
+                for index in 0..TISSUE_FRAMES {
+                    let status = arm.status().unwrap();
+                    if let Some(command) = script.next(index, fps, &status) {
+                        arm.send(command).unwrap();
+                    }
+                    camera.grab(&mut frame).unwrap();
+                    frame.luma8_into(&mut luma);
+                    let view =
+                        mm_core::ImageView::from_slice(&luma, frame.width(), frame.height(), 1).unwrap();
+                    let report = detector.push(&view, frame.info.timestamp).unwrap();
+                    let tip = truth.last_frame_tip().unwrap().tip_px;
+                    if index > 0 {
+                        outcome.moving_pairs += 1;
+                        outcome.estimated_moving_pairs += usize::from(report.estimate.is_some());
+                    }
+                    if let Some(e) = report.estimate {
+                        outcome.estimates.push(e.position.distance(&tip));
+                        let (dx, dy) = (e.position.x - tip.x, e.position.y - tip.y);
+                        along.push(dx * u.0 + dy * u.1);
+                        lateral.push(-dx * u.1 + dy * u.0);
+                    }
+                    if let Some(c) = report.consensus {
+                        outcome.consensus.push(c.position.distance(&tip));
+                    }
+                }
+            }
+        }
+        let median = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        };
+        println!(
+            "tissue {}: estimates {}; consensus {}; estimates on {:.1} % of {} pairs; median along {:.2} px, lateral {:.2} px",
+            if hovering { "hovering" } else { "cutting" },
+            outcome.estimates.summary(),
+            outcome.consensus.summary(),
+            outcome.detection_rate(),
+            outcome.moving_pairs,
+            median(&mut along),
+            median(&mut lateral)
+        );
+        assert!(
+            outcome.estimates.within(TOLERANCE_PX) >= 99.0,
+            "{}",
+            outcome.estimates.summary()
+        );
+    }
+}

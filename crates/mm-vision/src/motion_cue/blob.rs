@@ -3,7 +3,7 @@
 
 use mm_core::{Point2, Px};
 
-use super::{MotionCueDetector, HALF_RES_AREA};
+use super::{MotionCueDetector, MotionThreshold, HALF_RES_AREA};
 use crate::error::VisionError;
 
 /// The seed may lie this far (half-resolution px) from the nearest pixel above threshold.
@@ -19,6 +19,14 @@ const LOCAL_AXIS_RADIUS_PX: f64 = 25.0;
 const LOCAL_BOX_HALF_PX: i64 = 40;
 /// The full-resolution start may lie this far (px) from the half-resolution extremity.
 const FULL_SEED_RADIUS_PX: i64 = 4;
+/// The darkening beyond each end of the blob is sampled on this span along the axis, px out
+/// from the end: the tip end is where the silhouette stops, the shank end where it goes on.
+const BEYOND_END_PX: (f64, f64) = (4.0, 16.0);
+const BEYOND_END_STEP_PX: f64 = 2.0;
+/// The silhouette decides the orientation when the darkening beyond one end exceeds that
+/// beyond the other by this factor and by `BEYOND_END_MIN_DARKENING`.
+const BEYOND_END_RATIO: f64 = 2.0;
+const BEYOND_END_MIN_DARKENING: f64 = 0.05;
 /// Fewest full-resolution pixels for a local axis (else the blob's axis is kept).
 const MIN_LOCAL_AXIS_PX: f64 = 20.0;
 
@@ -147,17 +155,38 @@ impl MotionCueDetector {
         let m = self.config.border_margin_px;
         let at_border = |p: (u32, u32)| p.0 < m || p.1 < m || p.0 + m >= w || p.1 + m >= h;
         let (hi_border, lo_border) = (at_border(hi_px), at_border(lo_px));
-        // The shank leaves the image; the tip does not. Otherwise the tip end is the narrower
-        // one, unless past frames agree strongly on the other orientation.
+        // The shank leaves the image; the tip does not. Otherwise the silhouette stops beyond
+        // the tip and goes on beyond the shank (at 40x the moving blob is widest at the tip, so
+        // width alone picks the shank); failing a clear answer, the past frames' orientation,
+        // and at the start the narrower end.
         let towards_hi = match (hi_border, lo_border) {
             (true, true) => return None,
             (true, false) => false,
             (false, true) => true,
             (false, false) => {
+                let beyond = |end: (u32, u32), out: (f64, f64)| {
+                    let mut sum = 0.0;
+                    let mut count = 0.0;
+                    let mut k = BEYOND_END_PX.0;
+                    while k <= BEYOND_END_PX.1 {
+                        sum += self.darkening_at(f64::from(end.0) + k * out.0, f64::from(end.1) + k * out.1);
+                        count += 1.0;
+                        k += BEYOND_END_STEP_PX;
+                    }
+                    sum / count
+                };
+                let beyond_hi = beyond(hi_px, axis);
+                let beyond_lo = beyond(lo_px, (-axis.0, -axis.1));
                 let vote = self.orientation_vote;
                 let vote_len = vote.0.hypot(vote.1);
                 let vote_hi = vote.0 * axis.0 + vote.1 * axis.1 >= 0.0;
-                if vote_len > ORIENTATION_VOTE_CONFIDENT {
+                let decisive =
+                    |more: f64, less: f64| more > BEYOND_END_RATIO * less && more > BEYOND_END_MIN_DARKENING;
+                if decisive(beyond_lo, beyond_hi) {
+                    true
+                } else if decisive(beyond_hi, beyond_lo) {
+                    false
+                } else if vote_len > ORIENTATION_VOTE_CONFIDENT {
                     vote_hi
                 } else {
                     near_hi <= near_lo
@@ -179,7 +208,7 @@ impl MotionCueDetector {
         &mut self,
         coarse: Point2<Px>,
         u: (f64, f64),
-        thr: f32,
+        thr: MotionThreshold,
     ) -> Result<(Point2<Px>, (f64, f64)), VisionError> {
         let (w, h) = (self.current.width(), self.current.height());
         let (cx, cy) = (coarse.x.round() as i64, coarse.y.round() as i64);
@@ -219,9 +248,7 @@ impl MotionCueDetector {
                     let i = ny as usize * wu + nx as usize;
                     if self.visited_full.as_slice()[i] != stamp {
                         self.visited_full.as_mut_slice()[i] = stamp;
-                        let e =
-                            Self::relative_change(self.current.as_slice()[i], self.previous.as_slice()[i]);
-                        if e > thr {
+                        if thr.moving(self.current.as_slice()[i], self.previous.as_slice()[i]) {
                             self.stack.push((nx, ny));
                         }
                     }
@@ -266,7 +293,7 @@ impl MotionCueDetector {
     }
 
     /// The full-resolution moving pixel nearest to `(cx, cy)`, within a few pixels.
-    fn nearest_moving_full(&self, cx: i64, cy: i64, thr: f32) -> Option<(u32, u32)> {
+    fn nearest_moving_full(&self, cx: i64, cy: i64, thr: MotionThreshold) -> Option<(u32, u32)> {
         let (w, h) = (i64::from(self.current.width()), i64::from(self.current.height()));
         let mut best: Option<((u32, u32), i64)> = None;
         for dy in -FULL_SEED_RADIUS_PX..=FULL_SEED_RADIUS_PX {
@@ -277,7 +304,7 @@ impl MotionCueDetector {
                     continue;
                 }
                 let i = y as usize * w as usize + x as usize;
-                if Self::relative_change(self.current.as_slice()[i], self.previous.as_slice()[i]) > thr {
+                if thr.moving(self.current.as_slice()[i], self.previous.as_slice()[i]) {
                     best = Some(((x as u32, y as u32), d2));
                 }
             }

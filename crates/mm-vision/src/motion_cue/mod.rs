@@ -21,33 +21,46 @@
 //!    specimen's transmittance and the vignetting, so the tool is as visible over debris as over
 //!    clear glass.
 //! 2. **Noise threshold.** The noise level `σ` is estimated robustly (the median of `E` over the
-//!    frame is `0.6745 σ`, as most pixels are static); only `E > zσ` counts as motion
-//!    ([`MotionCueConfig::noise_threshold_sigmas`]).
-//! 3. **The paper's Harris stage**, on `max(E − zσ, 0)` at half resolution with a border
+//!    frame is `0.6745 σ`, as most pixels are static); only `E > max(zσ, floor)` counts as
+//!    motion ([`MotionCueConfig::noise_threshold_sigmas`],
+//!    [`MotionCueConfig::min_energy_threshold`]). With
+//!    [`MotionCueConfig::grey_noise_test`] a pixel must also change by more than `zσ_g + ½`
+//!    grey levels, `σ_g` the noise of the difference in levels: where the image is dark a
+//!    one-level change is a large relative change (2 % in a nucleus at 40x), and once most
+//!    blurred differences round to 0 the median gives `σ = 0`. `σ_g` comes from a median
+//!    interpolated within the integer bins, which does not collapse to 0 (0.65 levels on the
+//!    tissue scene, 0.8 on the DFTS scene).
+//! 3. **The paper's Harris stage**, on the thresholded energy at half resolution with a border
 //!    margin (a shank leaving the image is a false corner there): its strongest corner is a
 //!    seed on the moving tool.
-//! 4. **The moving blob's extremity.** The connected region of `E > zσ` around the seed (grown
-//!    at half resolution too) is the moving tool; its principal axis is the needle's axis; of
-//!    its two ends, one at the image border or the wider one is the shank, the other the tip
-//!    (the choice is remembered across frames, as the needle's orientation does not change).
-//!    The blob's farthest pixel along the axis is the coarse tip; the blob's pixels within
-//!    25 px of it give the local axis.
+//! 4. **The moving blob's extremity.** The connected region of moving pixels around the seed
+//!    (grown at half resolution too) is the moving tool; its principal axis is the needle's
+//!    axis. Of its two ends, one at the image border is the shank; otherwise the tip is the end
+//!    beyond which the current silhouette (stage 5's darkening) stops while it goes on beyond
+//!    the other (the shank), when that is clear; failing that, the end the past frames chose
+//!    (the needle's orientation does not change), and at the start the narrower end. The
+//!    blob's farthest pixel along the axis is the coarse tip; the blob's pixels within 25 px
+//!    of it give the local axis.
 //! 5. **Sub-pixel apex from the current frame** ([`TipRefinement::Silhouette`]). The difference
 //!    shows where the tool moved, but not which end is the apex of the *current* frame (when
 //!    the tool retracts, the difference's front is the previous tip). So the apex is measured
 //!    on the current frame's silhouette: darkening `D = 1 − Gₜ / B` against a background `B`
 //!    that is the brightest value recently seen at each pixel (a leaky maximum: the tool is
-//!    darker than what it covers). Across a band along the axis, `W(s) = Σ D` is the needle's
-//!    width profile (times its opacity) blurred along the axis: a line `W = a + b·s` behind the
-//!    apex and 0 ahead of it. Blurring a profile preserves its area, so the apex `s*` solves
+//!    darker than what it covers; [`crate::background`] is the same model for tracking).
+//!    Across a band along the axis, `W(s) = Σ D` is the needle's width profile (times its
+//!    opacity) blurred along the axis: a line `W = a + b·s` behind the apex and 0 ahead of it.
+//!    Blurring a profile preserves its area, so the apex `s*` solves
 //!    `∫ W ds = ∫^{s*} (a + b·s) ds`, whatever the blur (focus, optics, motion); the lateral
-//!    centroid of `D` just behind the apex centres it across the axis. Two passes re-centre
-//!    the band on the result. Frames whose profile does not look like a tip give no estimate
-//!    rather than a wrong one: no silhouette behind or silhouette ahead (the tip is hidden in
-//!    debris, or the blob is a piece of the shank), a width that does not grow behind the
-//!    apex, or a background not yet seen behind the tip (a pixel's background counts once its
-//!    brightest value exceeds its darkest by 25 %, i.e. the tool has both covered and
-//!    uncovered it).
+//!    centroid of `D` just behind the apex centres it across the axis (or, with
+//!    [`SilhouetteParams::axis_span`], a line through the rows' centroids, which also
+//!    re-measures the axis). Two passes re-centre the band on the result. Frames whose profile
+//!    does not look like a tip give no estimate rather than a wrong one
+//!    ([`MotionCueDiagnostics::rejection`]): no silhouette behind or silhouette ahead (the tip
+//!    is hidden in debris, or the blob is a piece of the shank), a width that does not grow
+//!    behind the apex, or a background not yet seen behind the tip (a pixel's background
+//!    counts once its brightest value exceeds its darkest by
+//!    [`SilhouetteParams::seen_contrast`], i.e. the tool has both covered and uncovered it).
+//!    The profile's lengths are in pixels of the tool's image ([`SilhouetteParams`]).
 //! 6. **Consensus.** [`MotionCueDetector`] keeps the last estimates; once
 //!    [`MotionCueConfig::agreement_frames`] consecutive ones fit constant-velocity motion
 //!    within [`MotionCueConfig::agreement_tolerance_px`], it reports the fitted position at the
@@ -61,13 +74,36 @@
 //! An estimate from the pair `(t − 1, t)` is the tip in frame `t`, the later frame: stage 5
 //! measures the current frame's apex.
 //!
-//! # Measured (`tests/motion_cue_sim.rs`, simulator, 640×512 at 3.5 µm/px, 30 fps)
-//! Clean DFTS scene, line motion at 100–200 µm/s, 600 frames: mean error 0.20 px, max 1.1 px,
-//! 100 % within 5 px, an estimate on 99 % of the pairs in which the tip moved; blurred and
-//! cluttered scene: 1.01 px, max 3.3 px, 100 % within 5 px, estimates on 93 % (the paper:
-//! 1.78 px and 3.21 px, 98.2 % within 5 px, distance to the path only). The paper's method
-//! alone ([`TipRefinement::HarrisCorner`]) on the clean scene: 4.9 px mean, 95 % within 5 px.
-//! At 1280×1024 one frame costs ≈ 1.8 ms on one core (`benches/bench_detect.rs`).
+//! # High magnification
+//! At 40x (0.203 µm/px, depth of field ≈ 1 µm, a 0.3 µm tip) the needle is sharp for only a
+//! few pixels behind its tip and becomes a wide, faint shadow a few micrometres back, over H&E
+//! tissue whose dark nuclei turn sensor noise into 2 % relative changes.
+//! [`MotionCueConfig::for_pixel_size`] (or [`MotionCueConfig::high_magnification`]) then
+//! turns on the grey-level noise test (without it the blob is 80–100 k px of noise and shank,
+//! with it a few hundred pixels around the tip) and takes
+//! [`SilhouetteParams::high_magnification`]: a wider band (±8 px, the blurred shank), the line
+//! fitted up to 3 px behind the apex, the level measured 6–9 px behind it (the coarse tip
+//! leads the apex by ≈ 4.5 px there: the blur and the cut the tip makes ahead of itself), the
+//! axis re-measured on the silhouette, a 10 % seen contrast (a thin tip darkens the blurred
+//! image little).
+//!
+//! # Measured
+//! `tests/motion_cue_sim.rs`, simulator, 640×512 at 3.5 µm/px, 30 fps: clean DFTS scene, line
+//! motion at 100–200 µm/s, 600 frames: mean error 0.20 px, max 1.1 px, 100 % within 5 px, an
+//! estimate on 99 % of the pairs in which the tip moved; blurred and cluttered scene: 1.01 px,
+//! max 3.3 px, 100 % within 5 px, estimates on 93 % (the paper: 1.78 px and 3.21 px, 98.2 %
+//! within 5 px, distance to the path only). The paper's method alone
+//! ([`TipRefinement::HarrisCorner`]) on the clean scene: 4.9 px mean, 95 % within 5 px.
+//!
+//! Tissue at 40x (`survey_tissue_40x` there, 640×512 at 60 fps, a 30 µm square at 20 µm/s,
+//! tip within ±0.8 µm of focus, 9 runs of 400 frames): while the tip cuts the section,
+//! estimates on 62 % of the pairs, mean 0.87 px (median 0.71, 90 % below 1.5 px), 99.9 %
+//! within 5 px, consensus 0.71 px; the error is along the axis, the apex found 0.6–1.2 px
+//! behind the true one (see the limitations). With the tip in focus just above the section
+//! (not cutting): 0.24 px, consensus 0.24 px.
+//!
+//! At 1280×1024 one frame costs ≈ 1.5 ms on one core, ≈ 1.6 ms for the high-magnification
+//! preset on tissue (`benches/bench_detect.rs`, medians on a shared machine).
 //!
 //! # Limitations
 //! - The silhouette stage needs a tool darker than what it covers (steel needles in
@@ -77,6 +113,11 @@
 //!   (measured on a synthetic needle, see the tests).
 //! - Below ~0.5 px of motion a frame (≈ 50 µm/s at 3.5 µm/px and 30 fps) the cue weakens: in
 //!   the cluttered scene only half the pairs then give an estimate.
+//! - A tip cutting a section ploughs a slot brighter than the tissue it replaces; the
+//!   background under the tip is that tissue until the tip has left, so the darkening
+//!   underestimates the tip and the apex is found behind the true one (0.6–1.2 px at 40x,
+//!   deeper cuts more). When the tip moves back along its axis, the slot behind it has never
+//!   been seen and the pair gives no estimate.
 
 mod blob;
 mod consensus;
@@ -89,6 +130,8 @@ use mm_core::{Frame, ImageView, Point2, Px, Timestamp, Vector2};
 use crate::error::VisionError;
 use crate::filters::{gaussian_blur_5x5_into, BlurScratch, Plane};
 use crate::harris::{strongest_corner, Harris, HarrisParams, PeakSearch};
+use silhouette::Profile;
+pub use silhouette::{AxialSpan, Rejection, SilhouetteParams};
 
 /// Ratio of the median of `|N(0, σ)|` to `σ`: turns the median of the (mostly static) energy
 /// image into the noise level.
@@ -96,8 +139,6 @@ const MEDIAN_ABS_NORMAL: f64 = 0.674_489_750_196_081_7;
 /// Grey level below which the relative difference is taken against this floor instead: inside
 /// the dark shank a one-level change would otherwise be a 20 % "change".
 const ENERGY_FLOOR_GREY: f32 = 16.0;
-/// Relative changes below this never count as motion, even in a noise-free image (1 %).
-const MIN_ENERGY_THRESHOLD: f64 = 0.01;
 /// Histogram of the energy for the noise median: bins over `[0, HISTOGRAM_RANGE)`.
 const HISTOGRAM_BINS: usize = 4096;
 const HISTOGRAM_RANGE: f32 = 0.25;
@@ -108,6 +149,72 @@ const HALF_RES_AREA: usize = 4;
 /// Fixed-point fraction bits of the background model (1/16 grey level).
 const BACKGROUND_FRACTION_BITS: u32 = 4;
 const BACKGROUND_ONE: f64 = (1u32 << BACKGROUND_FRACTION_BITS) as f64;
+
+/// A grey threshold every difference passes.
+const NO_GREY_TEST: f32 = -1.0;
+/// Bins of the histogram of grey-level differences (every possible 8-bit difference).
+const GREY_DIFFERENCE_BINS: usize = 256;
+
+/// What counts as motion at a pixel pair `(a, b)`: a relative change above `relative` and a
+/// difference of more than `grey` levels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct MotionThreshold {
+    relative: f32,
+    grey: f32,
+}
+
+impl MotionThreshold {
+    /// The thresholded energy `max(E − relative, 0)`, 0 where the grey test fails.
+    #[inline]
+    fn excess(&self, a: u8, b: u8) -> f32 {
+        let above = MotionCueDetector::relative_change(a, b) - self.relative;
+        let grey_moved = f32::from(a.abs_diff(b)) > self.grey;
+        if grey_moved && above > 0.0 {
+            above
+        } else {
+            0.0
+        }
+    }
+
+    /// Whether the pair counts as motion.
+    #[inline]
+    fn moving(&self, a: u8, b: u8) -> bool {
+        self.excess(a, b) > 0.0
+    }
+
+    /// Whether the grey-level test can refuse a pair.
+    fn has_grey_test(&self) -> bool {
+        self.grey >= 0.0
+    }
+
+    /// The relative threshold.
+    fn relative(&self) -> f32 {
+        self.relative
+    }
+}
+
+/// Median of non-negative integer differences from their histogram, interpolated within the
+/// bins (a difference `k > 0` spread over `[k − ½, k + ½)`, 0 over `[0, ½)`): unlike the plain
+/// median it does not collapse to 0 when just over half the differences are 0, as they are
+/// after the blur with sub-level noise.
+fn interpolated_median(histogram: &[u32]) -> f64 {
+    let total: u64 = histogram.iter().map(|&c| u64::from(c)).sum();
+    let half = 0.5 * total as f64;
+    let mut below = 0.0;
+    for (k, &c) in histogram.iter().enumerate() {
+        let c = f64::from(c);
+        if c > 0.0 && below + c >= half {
+            let fraction = (half - below) / c;
+            return if k == 0 {
+                0.5 * fraction
+            } else {
+                k as f64 - 0.5 + fraction
+            };
+        }
+        below += c;
+    }
+    0.0
+}
 
 /// A tip found by the motion cue.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -139,10 +246,21 @@ pub struct MotionCueConfig {
     pub harris: HarrisParams,
     /// Motion threshold `z` in noise standard deviations.
     pub noise_threshold_sigmas: f64,
+    /// Relative changes below this never count as motion, even in a noise-free image (the
+    /// threshold is `max(zσ, min_energy_threshold)`).
+    pub min_energy_threshold: f64,
+    /// Also require a pixel's grey level to change by more than `zσ_g + ½` levels, `σ_g` the
+    /// noise of the blurred frames' difference in grey levels ([`TipRefinement::Silhouette`]
+    /// only). The relative threshold alone lets sensor noise through where the image is dark
+    /// and one level is a large relative change (nuclei at 40x: 2 %), and its median-based `σ`
+    /// is 0 once most differences round to 0.
+    pub grey_noise_test: bool,
     /// Corners and tips this close to the image border are ignored, px.
     pub border_margin_px: u32,
     /// Localisation method.
     pub refinement: TipRefinement,
+    /// Geometry and tests of the silhouette apex fit ([`TipRefinement::Silhouette`]).
+    pub silhouette: SilhouetteParams,
     /// Leak of the background model, grey levels per frame: how fast a brightness seen once is
     /// forgotten (illumination drift, a tool that has come to rest).
     pub background_leak_grey_per_frame: f64,
@@ -164,8 +282,11 @@ impl Default for MotionCueConfig {
             blur: true,
             harris: HarrisParams::default(),
             noise_threshold_sigmas: 3.0,
+            min_energy_threshold: 0.01,
+            grey_noise_test: false,
             border_margin_px: 8,
             refinement: TipRefinement::Silhouette,
+            silhouette: SilhouetteParams::default(),
             background_leak_grey_per_frame: 0.125,
             min_blob_px: 200,
             max_blob_px: 200_000,
@@ -187,11 +308,45 @@ fn positive_finite(name: &'static str, value: f64) -> Result<(), VisionError> {
     }
 }
 
+/// Pixel sizes up to this (µm/px) get [`MotionCueConfig::high_magnification`].
+pub const HIGH_MAGNIFICATION_MAX_UM_PER_PX: f64 = 1.0;
+
 impl MotionCueConfig {
+    /// For high magnification (40x, ≈ 0.2 µm/px, H&E tissue): the grey-level noise test and
+    /// [`SilhouetteParams::high_magnification`].
+    pub fn high_magnification() -> Self {
+        Self {
+            grey_noise_test: true,
+            silhouette: SilhouetteParams::high_magnification(),
+            ..Self::default()
+        }
+    }
+
+    /// The preset for a camera of `um_per_px` on the specimen: the default (measured on the
+    /// DFTS 5x rig, 3.5 µm/px) above [`HIGH_MAGNIFICATION_MAX_UM_PER_PX`], otherwise
+    /// [`MotionCueConfig::high_magnification`] (measured at 0.203 µm/px).
+    pub fn for_pixel_size(um_per_px: f64) -> Result<Self, VisionError> {
+        positive_finite("um_per_px", um_per_px)?;
+        Ok(if um_per_px <= HIGH_MAGNIFICATION_MAX_UM_PER_PX {
+            Self::high_magnification()
+        } else {
+            Self::default()
+        })
+    }
+
     /// Checks every parameter.
     pub fn validate(&self) -> Result<(), VisionError> {
         self.harris.validate()?;
+        self.silhouette.validate()?;
         positive_finite("noise_threshold_sigmas", self.noise_threshold_sigmas)?;
+        let floor = self.min_energy_threshold;
+        if !(floor.is_finite() && (0.0..1.0).contains(&floor)) {
+            return Err(VisionError::InvalidParameter {
+                name: "min_energy_threshold",
+                value: floor,
+                reason: "must be a relative change in [0, 1)",
+            });
+        }
         positive_finite("agreement_tolerance_px", self.agreement_tolerance_px)?;
         let leak = self.background_leak_grey_per_frame;
         if !(leak.is_finite() && (0.0..=255.0).contains(&leak)) {
@@ -239,8 +394,10 @@ pub struct MotionCueReport {
 pub struct MotionCueDiagnostics {
     /// Noise level of the relative difference, `σ`.
     pub noise_sigma: f64,
-    /// Motion threshold used, `max(zσ, 1 %)`.
+    /// Motion threshold used, `max(zσ, min_energy_threshold)`.
     pub threshold: f64,
+    /// Noise level of the grey-level difference of the blurred frames, levels.
+    pub noise_sigma_grey: f64,
     /// The Harris seed, if a positive corner was found.
     pub seed: Option<Point2<Px>>,
     /// Pixels in the moving blob.
@@ -249,6 +406,8 @@ pub struct MotionCueDiagnostics {
     pub coarse_tip: Option<Point2<Px>>,
     /// Unit vector from the shank towards the tip, if found.
     pub tip_direction: Option<Vector2<Px>>,
+    /// Why the silhouette refinement gave no estimate, if it did not.
+    pub rejection: Option<Rejection>,
 }
 
 /// The DFTS motion-cue detector: feed it every frame; it compares each with the previous one.
@@ -267,6 +426,7 @@ pub struct MotionCueDetector {
     energy_full: Plane<f32>,
     response: Plane<f32>,
     histogram: Vec<u32>,
+    grey_histogram: Vec<u32>,
     visited: Plane<u8>,
     generation: u8,
     visited_full: Plane<u8>,
@@ -276,12 +436,13 @@ pub struct MotionCueDetector {
     blob: Vec<(u32, u32)>,
     orientation_vote: (f64, f64),
     history: VecDeque<(f64, Point2<Px>)>,
+    profile: Profile,
     diagnostics: MotionCueDiagnostics,
 }
 
 /// The samples at even columns of a row: the half-resolution grid (the last column included
 /// when the width is odd).
-fn even_samples(row: &[u8]) -> impl Iterator<Item = u8> + '_ {
+pub(super) fn even_samples(row: &[u8]) -> impl Iterator<Item = u8> + '_ {
     row.chunks(2).map(|pair| pair[0])
 }
 
@@ -302,6 +463,7 @@ impl MotionCueDetector {
             energy_full: Plane::default(),
             response: Plane::default(),
             histogram: vec![0; HISTOGRAM_BINS],
+            grey_histogram: vec![0; GREY_DIFFERENCE_BINS],
             visited: Plane::default(),
             generation: 0,
             visited_full: Plane::default(),
@@ -311,6 +473,7 @@ impl MotionCueDetector {
             blob: Vec::new(),
             orientation_vote: (0.0, 0.0),
             history: VecDeque::with_capacity(config.agreement_frames + 1),
+            profile: Profile::for_params(&config.silhouette),
             diagnostics: MotionCueDiagnostics::default(),
         })
     }
@@ -450,6 +613,7 @@ impl MotionCueDetector {
         // other sample safe (as in a Gaussian pyramid).
         self.energy_half.resize(wh, hh)?;
         self.histogram.fill(0);
+        self.grey_histogram.fill(0);
         for yh in 0..hh {
             let (cur, prev) = (self.current.row(2 * yh), self.previous.row(2 * yh));
             let out = self.energy_half.row_mut(yh);
@@ -461,6 +625,11 @@ impl MotionCueDetector {
                 for &e in out.iter() {
                     let bin = ((e / HISTOGRAM_RANGE) * HISTOGRAM_BINS as f32) as usize;
                     self.histogram[bin.min(HISTOGRAM_BINS - 1)] += 1;
+                }
+                if self.config.grey_noise_test {
+                    for (a, b) in even_samples(cur).zip(even_samples(prev)) {
+                        self.grey_histogram[usize::from(a.abs_diff(b))] += 1;
+                    }
                 }
             }
         }
@@ -477,10 +646,24 @@ impl MotionCueDetector {
         }
         let median = (median_bin as f64 + 0.5) * f64::from(HISTOGRAM_RANGE) / HISTOGRAM_BINS as f64;
         let sigma = median / MEDIAN_ABS_NORMAL;
-        let threshold = (self.config.noise_threshold_sigmas * sigma).max(MIN_ENERGY_THRESHOLD);
+        let threshold = (self.config.noise_threshold_sigmas * sigma).max(self.config.min_energy_threshold);
+        let sigma_grey = interpolated_median(&self.grey_histogram) / MEDIAN_ABS_NORMAL;
         self.diagnostics.noise_sigma = sigma;
         self.diagnostics.threshold = threshold;
-        let thr = threshold as f32;
+        self.diagnostics.noise_sigma_grey = sigma_grey;
+        // A difference k stands for the interval [k − ½, k + ½] of the unrounded ones; the
+        // paper's baseline keeps its relative threshold alone.
+        let grey = match self.config.refinement {
+            TipRefinement::Silhouette if self.config.grey_noise_test => {
+                (self.config.noise_threshold_sigmas * sigma_grey + 0.5) as f32
+            }
+            _ => NO_GREY_TEST,
+        };
+        let thr = MotionThreshold {
+            relative: threshold as f32,
+            grey,
+        };
+
         match self.config.refinement {
             TipRefinement::HarrisCorner => self.harris_only(thr),
             TipRefinement::Silhouette => self.silhouette(thr),
@@ -488,7 +671,7 @@ impl MotionCueDetector {
     }
 
     /// The paper's method: full-resolution Harris on the thresholded relative difference.
-    fn harris_only(&mut self, thr: f32) -> Result<Option<Detection>, VisionError> {
+    fn harris_only(&mut self, thr: MotionThreshold) -> Result<Option<Detection>, VisionError> {
         let (w, h) = (self.current.width(), self.current.height());
         self.energy_full.resize(w, h)?;
         let mut peak = 0.0f32;
@@ -497,8 +680,7 @@ impl MotionCueDetector {
             for ((o, &a), &b) in self.energy_full.row_mut(y).iter_mut().zip(cur).zip(prev) {
                 let e = Self::relative_change(a, b);
                 peak = if e > peak { e } else { peak };
-                let above = e - thr;
-                *o = if above > 0.0 { above } else { 0.0 };
+                *o = thr.excess(a, b);
             }
         }
         self.harris
@@ -509,7 +691,7 @@ impl MotionCueDetector {
         };
         self.diagnostics.seed = Some(corner.position);
         let confidence = if peak > 0.0 {
-            f64::from(1.0 - thr / peak).clamp(0.0, 1.0)
+            f64::from(1.0 - thr.relative / peak).clamp(0.0, 1.0)
         } else {
             0.0
         };
@@ -618,6 +800,15 @@ mod tests {
             refinement,
             ..MotionCueConfig::default()
         };
+        run_synthetic_with(config, start, step, frames)
+    }
+
+    fn run_synthetic_with(
+        config: MotionCueConfig,
+        start: (f64, f64),
+        step: (f64, f64),
+        frames: u32,
+    ) -> (Vec<FrameError>, Option<ConsensusAndTruth>) {
         let mut det = MotionCueDetector::new(config).unwrap();
         let mut consensus = None;
         let mut errors = Vec::new();
@@ -677,6 +868,62 @@ mod tests {
             errors.iter().partition(|(frame, _)| *frame < 20);
         assert!(early.iter().all(|e| e.1 < 3.0), "{early:?}");
         assert!(mean(&late) < 0.2, "{late:?}");
+    }
+
+    /// The high-magnification preset (grey-level test, short profile, axis from the
+    /// silhouette) on the same synthetic needle, which is sharp all along: still sub-pixel.
+    #[test]
+    fn the_high_magnification_preset_finds_a_sharp_needle_too() {
+        let (errors, consensus) = run_synthetic_with(
+            MotionCueConfig::high_magnification(),
+            (110.0, 60.0),
+            (-1.16, -0.31),
+            40,
+        );
+        assert!(errors.len() >= 30, "only {} estimates", errors.len());
+        let m = mean(&errors);
+        assert!(m < 0.3, "mean error {m} px ({errors:?})");
+        assert!(consensus.is_some());
+    }
+
+    #[test]
+    fn presets_follow_the_pixel_size() {
+        assert_eq!(
+            MotionCueConfig::for_pixel_size(0.203).unwrap(),
+            MotionCueConfig::high_magnification()
+        );
+        assert_eq!(
+            MotionCueConfig::for_pixel_size(3.5).unwrap(),
+            MotionCueConfig::default()
+        );
+        assert!(MotionCueConfig::for_pixel_size(f64::NAN).is_err());
+        assert!(MotionCueDetector::new(MotionCueConfig::high_magnification()).is_ok());
+        let too_high = MotionCueConfig {
+            min_energy_threshold: 1.0,
+            ..MotionCueConfig::default()
+        };
+        assert!(MotionCueDetector::new(too_high).is_err());
+    }
+
+    #[test]
+    fn the_grey_noise_median_survives_mostly_zero_differences() {
+        // 57 % zeros, 41 % ones: the plain median is 0; interpolated, 0.44 levels.
+        assert!((interpolated_median(&[57, 41, 2]) - 0.5 * 50.0 / 57.0).abs() < 1e-12);
+        assert!((interpolated_median(&[48, 46, 6]) - (0.5 + 2.0 / 46.0)).abs() < 1e-12);
+        assert_eq!(interpolated_median(&[0, 0, 0]), 0.0);
+        let thr = MotionThreshold {
+            relative: 0.01,
+            grey: 2.5,
+        };
+        // 2 levels: refused although 2 % relative; 3 levels: 3 % − 1 %.
+        assert_eq!(thr.excess(100, 98), 0.0);
+        assert!((thr.excess(100, 97) - 0.02).abs() < 1e-6);
+        assert!(thr.moving(97, 100));
+        let relative_only = MotionThreshold {
+            relative: 0.01,
+            grey: NO_GREY_TEST,
+        };
+        assert!(relative_only.moving(100, 98));
     }
 
     #[test]

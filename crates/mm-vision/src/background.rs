@@ -1,0 +1,324 @@
+//! Background suppression for tracking a dark tool over a textured, static specimen (H&E
+//! tissue at 40x): a leaky-maximum background and the darkening image.
+//!
+//! In bright field a frame is the specimen's transmittance times the tool's, `G = B · T`. The
+//! specimen does not move, the tool does, and the tool only ever darkens what it covers, so
+//! the brightest value recently seen at a pixel is its background `B` (where the tool has
+//! moved on). The darkening `D = 1 − G / B = 1 − T` is then the tool alone: the tissue's
+//! texture, which holds more contrast in a 48 px template than a thin tip does, divides out.
+//! Feeding [`Darkening::push`]'s 8-bit `D` to [`crate::tracker::Tracker`] instead of the frame
+//! is what keeps the tracker on the needle.
+//!
+//! - **Leaky maximum.** `B ← max(G, B − leak)`, in 1/16 grey levels: the leak lets a
+//!   background forget a brightness that has gone (illumination drift, a tool at rest).
+//! - **Grooves.** A cutting tip leaves a groove brighter than the tissue was; the maximum
+//!   takes the new brightness at once, so the groove does not show in `D`.
+//! - **Not yet seen.** Where the tool has covered a pixel since the first frame, `B` is the
+//!   tool itself and `D ≈ 0` there until the tool uncovers it. [`Darkening::seen`] tells
+//!   whether a pixel's brightest and darkest values differ by a given contrast (it has been
+//!   both covered and uncovered); the motion cue uses the same test.
+//! - **Noise.** The maximum of a noisy pixel sits above its mean: blurring first (the 5×5
+//!   Gaussian, noise ÷ 3.7) keeps that bias near one grey level.
+//!
+//! Every buffer is owned and reused: [`Darkening::push`] does not allocate once it has seen a
+//! frame of the size.
+
+use mm_core::ImageView;
+
+use crate::error::VisionError;
+use crate::filters::{gaussian_blur_5x5_into, BlurScratch, Plane};
+
+/// Fixed-point fraction bits of the background (1/16 grey level).
+const FRACTION_BITS: u32 = 4;
+const ONE: f64 = (1u32 << FRACTION_BITS) as f64;
+/// The largest 8-bit darkening.
+const FULL_SCALE: f32 = 255.0;
+
+/// Parameters of [`Darkening`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DarkeningParams {
+    /// Blur frames with the 5×5 Gaussian before anything else.
+    pub blur: bool,
+    /// How fast a brightness seen once is forgotten, grey levels per frame.
+    pub leak_grey_per_frame: f64,
+    /// The 8-bit output is `min(255, gain · 255 · D)`.
+    pub gain: f64,
+}
+
+impl Default for DarkeningParams {
+    fn default() -> Self {
+        Self {
+            blur: true,
+            leak_grey_per_frame: 0.125,
+            gain: 1.0,
+        }
+    }
+}
+
+impl DarkeningParams {
+    /// Checks every parameter.
+    pub fn validate(&self) -> Result<(), VisionError> {
+        let leak = self.leak_grey_per_frame;
+        if !(leak.is_finite() && (0.0..=255.0).contains(&leak)) {
+            return Err(VisionError::InvalidParameter {
+                name: "leak_grey_per_frame",
+                value: leak,
+                reason: "must be within 0..=255 grey levels per frame",
+            });
+        }
+        if !(self.gain.is_finite() && self.gain > 0.0) {
+            return Err(VisionError::InvalidParameter {
+                name: "darkening gain",
+                value: self.gain,
+                reason: "must be a finite, positive number",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The leaky-maximum background and the darkening image of the latest frame.
+#[derive(Debug)]
+pub struct Darkening {
+    params: DarkeningParams,
+    leak: u16,
+    blurred: Plane<u8>,
+    blur_scratch: BlurScratch,
+    /// Brightest value recently seen, 1/16 grey levels.
+    background: Plane<u16>,
+    /// Darkest value seen since the start.
+    darkest: Plane<u8>,
+    darkening: Plane<u8>,
+    primed: bool,
+}
+
+impl Darkening {
+    /// A model with validated `params`; the first frame pushed becomes the background.
+    pub fn new(params: DarkeningParams) -> Result<Self, VisionError> {
+        params.validate()?;
+        Ok(Self {
+            leak: (params.leak_grey_per_frame * ONE).round() as u16,
+            params,
+            blurred: Plane::default(),
+            blur_scratch: BlurScratch::default(),
+            background: Plane::default(),
+            darkest: Plane::default(),
+            darkening: Plane::default(),
+            primed: false,
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &DarkeningParams {
+        &self.params
+    }
+
+    /// Forgets the background (the next frame becomes it).
+    pub fn reset(&mut self) {
+        self.primed = false;
+    }
+
+    /// Takes the next frame (8-bit grey, the same size every time), updates the background
+    /// with it and returns its 8-bit darkening `min(255, gain · 255 · (1 − G / B))`. The
+    /// first frame (or the first after [`Darkening::reset`]) is its own background: all 0.
+    pub fn push(&mut self, frame: &ImageView<'_, u8>) -> Result<ImageView<'_, u8>, VisionError> {
+        if frame.channels() != 1 {
+            return Err(VisionError::InvalidParameter {
+                name: "darkening channels",
+                value: f64::from(frame.channels()),
+                reason: "expected a single-channel (grey) frame",
+            });
+        }
+        let (w, h) = (frame.width(), frame.height());
+        if self.primed && (w, h) != (self.background.width(), self.background.height()) {
+            return Err(VisionError::SizeMismatch {
+                what: "the darkening background",
+                width: w,
+                height: h,
+                expected_width: self.background.width(),
+                expected_height: self.background.height(),
+            });
+        }
+        if self.params.blur {
+            gaussian_blur_5x5_into(frame, &mut self.blurred, &mut self.blur_scratch)?;
+        } else {
+            self.blurred.resize(w, h)?;
+            for y in 0..h {
+                self.blurred.row_mut(y).copy_from_slice(frame.row(y));
+            }
+        }
+        if !self.primed {
+            self.background.resize(w, h)?;
+            self.darkest.resize(w, h)?;
+            self.darkening.resize(w, h)?;
+            for ((b, d), &g) in self
+                .background
+                .as_mut_slice()
+                .iter_mut()
+                .zip(self.darkest.as_mut_slice())
+                .zip(self.blurred.as_slice())
+            {
+                *b = u16::from(g) << FRACTION_BITS;
+                *d = g;
+            }
+            self.darkening.as_mut_slice().fill(0);
+            self.primed = true;
+            return Ok(self.darkening.view());
+        }
+        let leak = self.leak;
+        let scale = (self.params.gain as f32) * FULL_SCALE;
+        for (((b, dark), out), &g) in self
+            .background
+            .as_mut_slice()
+            .iter_mut()
+            .zip(self.darkest.as_mut_slice())
+            .zip(self.darkening.as_mut_slice())
+            .zip(self.blurred.as_slice())
+        {
+            let g16 = u16::from(g) << FRACTION_BITS;
+            let leaked = b.saturating_sub(leak);
+            let bg = if g16 > leaked { g16 } else { leaked };
+            *b = bg;
+            *dark = (*dark).min(g);
+            // The background is at least the frame, so the ratio is within [0, 1]; the
+            // comparisons (rather than f32::max/min) keep the loop vectorised.
+            let (bf, gf) = (f32::from(bg), f32::from(g16));
+            let d = if bf > 0.0 { scale * (bf - gf) / bf } else { 0.0 };
+            let d = if d < FULL_SCALE { d } else { FULL_SCALE };
+            *out = (d + 0.5) as u8;
+        }
+        Ok(self.darkening.view())
+    }
+
+    /// The darkening of the latest frame (empty before the first).
+    pub fn darkening(&self) -> ImageView<'_, u8> {
+        self.darkening.view()
+    }
+
+    /// The background at `(x, y)`, grey levels, if inside and primed.
+    pub fn background_at(&self, x: u32, y: u32) -> Option<f64> {
+        if !self.primed {
+            return None;
+        }
+        self.background.get(x, y).map(|b| f64::from(b) / ONE)
+    }
+
+    /// Whether the background at `(x, y)` has been seen: its brightest value exceeds its
+    /// darkest by `contrast` of the brightest (the tool has both covered and uncovered it).
+    pub fn seen(&self, x: u32, y: u32, contrast: f64) -> bool {
+        match (self.background_at(x, y), self.darkest.get(x, y)) {
+            (Some(b), Some(d)) => b - f64::from(d) > contrast * b,
+            _ => false,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const W: u32 = 40;
+    const H: u32 = 30;
+
+    /// A textured background (a ramp and stripes) times a dark bar of transmission 0.2 over
+    /// columns `[x0, x0 + 4)`.
+    fn frame(x0: Option<u32>) -> Vec<u8> {
+        (0..W * H)
+            .map(|i| {
+                let (x, y) = (i % W, i / W);
+                let texture = 80.0 + 2.0 * f64::from(y) + if x % 6 < 3 { 40.0 } else { 0.0 };
+                let t = match x0 {
+                    Some(x0) if (x0..x0 + 4).contains(&x) => 0.2,
+                    _ => 1.0,
+                };
+                (texture * t).round() as u8
+            })
+            .collect()
+    }
+
+    fn view(data: &[u8]) -> ImageView<'_, u8> {
+        ImageView::from_slice(data, W, H, 1).unwrap()
+    }
+
+    fn unblurred() -> DarkeningParams {
+        DarkeningParams {
+            blur: false,
+            leak_grey_per_frame: 0.0,
+            ..DarkeningParams::default()
+        }
+    }
+
+    #[test]
+    fn the_texture_divides_out_and_the_tool_remains() {
+        let mut model = Darkening::new(unblurred()).unwrap();
+        let first = frame(None);
+        assert!(model
+            .push(&view(&first))
+            .unwrap()
+            .rows()
+            .flatten()
+            .all(|&d| d == 0));
+        let later = frame(Some(10));
+        let d = model.push(&view(&later)).unwrap();
+        for y in 0..H {
+            for x in 0..W {
+                // 1 − 0.2, up to the rounding of the 8-bit frames.
+                let expected = if (10..14).contains(&x) { 204 } else { 0 };
+                assert!(d.row(y)[x as usize].abs_diff(expected) <= 3, "({x}, {y})");
+            }
+        }
+        assert!(model.seen(11, 5, 0.5));
+        assert!(!model.seen(30, 5, 0.5));
+    }
+
+    #[test]
+    fn an_unseen_background_shows_nothing_until_uncovered_and_brightening_is_absorbed() {
+        let mut model = Darkening::new(unblurred()).unwrap();
+        // The tool is there from the start: its pixels are their own background.
+        let covered = frame(Some(10));
+        model.push(&view(&covered)).unwrap();
+        assert!(model
+            .push(&view(&covered))
+            .unwrap()
+            .rows()
+            .flatten()
+            .all(|&d| d == 0));
+        // It moves away: the background is seen; it comes back: it shows.
+        model.push(&view(&frame(Some(20)))).unwrap();
+        let back = frame(Some(10));
+        assert!(model.push(&view(&back)).unwrap().row(3)[11].abs_diff(204) <= 3);
+        // A brightening (a groove) is taken at once.
+        let mut bright = frame(None);
+        bright.iter_mut().for_each(|g| *g = g.saturating_add(30));
+        assert!(model
+            .push(&view(&bright))
+            .unwrap()
+            .rows()
+            .flatten()
+            .all(|&d| d == 0));
+    }
+
+    #[test]
+    fn bad_input_is_refused() {
+        assert!(Darkening::new(DarkeningParams {
+            gain: 0.0,
+            ..DarkeningParams::default()
+        })
+        .is_err());
+        assert!(Darkening::new(DarkeningParams {
+            leak_grey_per_frame: f64::NAN,
+            ..DarkeningParams::default()
+        })
+        .is_err());
+        let mut model = Darkening::new(DarkeningParams::default()).unwrap();
+        model.push(&view(&frame(None))).unwrap();
+        let small = vec![0u8; 100];
+        let v = ImageView::from_slice(&small, 10, 10, 1).unwrap();
+        assert!(matches!(
+            model.push(&v),
+            Err(VisionError::SizeMismatch { width: 10, .. })
+        ));
+        model.reset();
+        assert!(model.push(&v).is_ok());
+    }
+}
