@@ -17,6 +17,9 @@
 //! - [`kalman::KalmanFilter`]: the 2-D constant-velocity filter (dissection paper eq. 8–10).
 //! - [`background::Darkening`]: leaky-maximum background and darkening image `1 − G/B`, which
 //!   removes a static specimen's texture so the tracker follows the tool (tissue at 40x).
+//! - [`segment::segment`] with [`segment::SegmentParams`] (`cells_40x()`, `nuclei()`): built-in
+//!   instance segmentation of H&E images (whole cells or nuclei) to a [`mm_core::LabelImage`];
+//!   [`segment::score_masks`]: AP@0.5, precision, recall, mean IoU against ground truth.
 //! - [`filters`] (5x5 Gaussian as OpenCV, Sobel, differences), [`harris::Harris`] (as
 //!   `cv2.cornerHarris`), [`integral::IntegralImage`], [`pyramid::Pyramid`]: the primitives.
 //!
@@ -61,6 +64,7 @@ pub mod kalman;
 pub mod matching;
 pub mod motion_cue;
 pub mod pyramid;
+pub mod segment;
 pub mod subpixel;
 pub mod tracker;
 
