@@ -25,12 +25,12 @@ use mm_calib::{
 use mm_core::{utc_now_iso8601, Frame, PixelFormat, Point2, Point3, Px, Um};
 use mm_rig::{Camera, Command, Guarded, Manipulator};
 use mm_sim::{GroundTruth, SimCamera, SimManipulator, Simulator};
-use mm_vision::tracker::{TrackState, TrackerParams};
+use mm_vision::tracker::TrackState;
 use serde_json::json;
 
 use crate::cli::{CalibrateArgs, SceneArgs};
 use crate::detect_cmd::detector_by_name;
-use crate::follow::{FollowStep, TipFollower};
+use crate::follow::{follower_for, FollowStep, TipFollower};
 use crate::metrics::boxplot_svg;
 use crate::output::prepare_dir;
 use crate::sim_cmd::{load_config, positive};
@@ -41,9 +41,6 @@ const SEEK_SQUARE_SHARE_OF_VIEW: f64 = 0.08;
 const SEEK_SECONDS_PER_SIDE: f64 = 0.5;
 /// Give up seeking after this many seeking squares.
 const MAX_SEEK_SQUARES: usize = 6;
-/// The calibration plane sits this far above the specimen's top, µm: the tip must not cut
-/// while calibrating.
-const PLANE_ABOVE_SPECIMEN_UM: f64 = 1.0;
 /// Frames allowed for one move before it counts as stuck.
 const MAX_MOVE_FRAMES: u64 = 3000;
 
@@ -262,12 +259,14 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         config: args.config.clone(),
     };
     let (scene, mut config) = load_config(&scene_args)?;
-    if args.config.is_none() {
-        // Calibrate with the tip in focus just above the specimen (self-focus is `micromanip
-        // focus`); a --config file decides this itself.
-        config.optics.focal_plane_z_um = config.specimen.thickness_um + PLANE_ABOVE_SPECIMEN_UM;
-        config.manipulator.start_focus_offset_um = 0.0;
+    let above = args.plane_above_specimen_um;
+    if !(above.is_finite() && above >= 0.0) {
+        bail!("--plane-above-specimen-um must be zero or a positive number of µm, not {above}");
     }
+    // Calibrate with the tip in focus just above the specimen, so it does not cut (bringing a
+    // tip to focus is `micromanip focus`).
+    config.optics.focal_plane_z_um = config.specimen.thickness_um + above;
+    config.manipulator.start_focus_offset_um = 0.0;
     let view_um = FieldOfView {
         width_um: config.um_per_px() * f64::from(config.camera.width_px),
         height_um: config.um_per_px() * f64::from(config.camera.height_px),
@@ -281,12 +280,12 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let um_per_px = sim.um_per_px();
     let device = sim.manipulator();
     let limits = device.limits();
-    let detector = detector_by_name(&args.detector, None, "steel").context("--detector")?;
+    let detector = detector_by_name(&args.detector, None, "steel", Some(um_per_px)).context("--detector")?;
     let mut rig = Rig {
         camera: sim.camera(),
         arm: Guarded::new(device, limits)?,
         truth: sim.ground_truth(),
-        follower: TipFollower::new(detector, TrackerParams::default()),
+        follower: follower_for(detector, Some(um_per_px))?,
         frame: Frame::new(1, 1, PixelFormat::Gray8)?,
         frames: 0,
         lost: 0,

@@ -88,10 +88,14 @@ pub struct TrackArgs {
 /// `micromanip calibrate ...`
 #[derive(Debug, Args)]
 pub struct CalibrateArgs {
-    /// Simulator scene: tissue, dfts, clutter or pipette. Unless --config says otherwise, the
-    /// tip starts in focus 1 µm above the specimen (calibration must not cut it).
+    /// Simulator scene: tissue, dfts, clutter or pipette.
     #[arg(long)]
     pub sim: String,
+    /// The calibration plane (focal plane, and the tip in it) this far above the specimen's
+    /// top, µm, so the tip does not cut while calibrating; overrides the config's focal plane
+    /// and tip start.
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    pub plane_above_specimen_um: f64,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,

@@ -22,12 +22,21 @@ pub fn geometric_params_for(tool: &str) -> Result<GeometricParams> {
 }
 
 /// A detector by name; `template` needs the template image, `tool` (steel or glass) tunes the
-/// geometric detector.
-pub fn detector_by_name(name: &str, template: Option<&Frame>, tool: &str) -> Result<Box<dyn TipDetector>> {
+/// geometric detector, and the pixel size (when known) picks the motion cue's preset.
+pub fn detector_by_name(
+    name: &str,
+    template: Option<&Frame>,
+    tool: &str,
+    um_per_px: Option<f64>,
+) -> Result<Box<dyn TipDetector>> {
     let params = geometric_params_for(tool)?;
+    let cue = match um_per_px.filter(|u| u.is_finite() && *u > 0.0) {
+        Some(u) => MotionCueConfig::for_pixel_size(u)?,
+        None => MotionCueConfig::default(),
+    };
     Ok(match name {
         "geometric" => Box::new(GeometricDetector::new(params)?),
-        "motion-cue" => Box::new(MotionCueTipDetector::new(MotionCueConfig::default())?),
+        "motion-cue" => Box::new(MotionCueTipDetector::new(cue)?),
         "template" => {
             let Some(t) = template else {
                 bail!("--method template needs --template T.png")
@@ -75,7 +84,7 @@ pub fn run(args: &DetectTipArgs) -> Result<()> {
                 Some(p) => Some(read_frame(p)?),
                 None => None,
             };
-            let mut detector = detector_by_name(name, template.as_ref(), &args.tool)?;
+            let mut detector = detector_by_name(name, template.as_ref(), &args.tool, None)?;
             detector
                 .detect(&frame)
                 .with_context(|| format!("{name} detection in {}", args.image.display()))?

@@ -5,11 +5,24 @@
 //! tool to move), each frame is "seeking"; from then on the NCC tracker steps, and where the
 //! detector is independent of the tracker (motion cue, geometric) its detections anchor the
 //! tracker's offset to the tip.
+//!
+//! At high magnification over a textured specimen (40x H&E tissue) the template would hold more
+//! tissue than needle, so there the tracker runs on the background-suppressed darkening image
+//! ([`Darkening`]) instead of the frame, and it restarts at the detection when two detections
+//! in a row disagree with it by more than [`RESTART_DISAGREEMENT_PX`] (the tissue tests in
+//! `mm-vision/tests/tracking_tissue.rs` measure this pipeline).
 
 use anyhow::{Context, Result};
-use mm_core::{Frame, ImageView};
+use mm_core::{Frame, ImageView, Point2, Px, Timestamp};
+use mm_vision::background::{Darkening, DarkeningParams};
 use mm_vision::detect::TipDetector;
+use mm_vision::motion_cue::HIGH_MAGNIFICATION_MAX_UM_PER_PX;
 use mm_vision::tracker::{TrackUpdate, Tracker, TrackerParams};
+
+/// A detection farther than this from the tracked tip counts as a disagreement (px).
+pub const RESTART_DISAGREEMENT_PX: f64 = 1.5;
+/// Consecutive disagreements that restart the tracker at the detection.
+const RESTART_AFTER: u32 = 2;
 
 /// What one frame gave.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -27,6 +40,10 @@ pub struct TipFollower {
     params: TrackerParams,
     anchoring: bool,
     luma: Vec<u8>,
+    /// Track on the darkening image rather than the frame (high magnification).
+    darkening: Option<Darkening>,
+    disagreements: u32,
+    restarts: u64,
 }
 
 impl std::fmt::Debug for TipFollower {
@@ -35,6 +52,7 @@ impl std::fmt::Debug for TipFollower {
             .field("detector", &self.detector.name())
             .field("tracking", &self.tracker.is_some())
             .field("anchoring", &self.anchoring)
+            .field("background_suppressed", &self.darkening.is_some())
             .finish()
     }
 }
@@ -50,7 +68,22 @@ impl TipFollower {
             params,
             anchoring,
             luma: Vec::new(),
+            darkening: None,
+            disagreements: 0,
+            restarts: 0,
         }
+    }
+
+    /// Tracks on the background-suppressed darkening image and restarts on disagreement (for
+    /// high magnification over a textured specimen; a moving tool with a static specimen).
+    pub fn with_background_suppression(mut self) -> Result<Self> {
+        self.darkening = Some(Darkening::new(DarkeningParams::default())?);
+        Ok(self)
+    }
+
+    /// Times the tracker was restarted at a disagreeing detection.
+    pub fn restarts(&self) -> u64 {
+        self.restarts
     }
 
     /// The detector's name.
@@ -67,29 +100,65 @@ impl TipFollower {
     pub fn observe(&mut self, frame: &Frame) -> Result<FollowStep> {
         let time = frame.info.timestamp;
         frame.luma8_into(&mut self.luma);
-        let view = ImageView::from_slice(&self.luma, frame.width(), frame.height(), 1)?;
-        match self.tracker.as_mut() {
-            None => {
-                if let Some(d) = self.detector.detect(frame)? {
-                    let tracker = Tracker::start(view, time, d.position, self.params).with_context(|| {
-                        format!(
-                            "starting the tracker at ({:.1}, {:.1}) px, frame {}",
-                            d.position.x, d.position.y, frame.info.index
-                        )
-                    })?;
-                    self.tracker = Some(tracker);
-                }
-                Ok(FollowStep::Seeking)
+        let grey = ImageView::from_slice(&self.luma, frame.width(), frame.height(), 1)?;
+        let detection = match (&self.tracker, self.anchoring) {
+            (None, _) | (Some(_), true) => self.detector.detect(frame)?.map(|d| d.position),
+            (Some(_), false) => None,
+        };
+        let suppressing = self.darkening.is_some();
+        let view = match self.darkening.as_mut() {
+            Some(d) => d.push(&grey)?,
+            None => grey,
+        };
+        let Some(tracker) = self.tracker.as_mut() else {
+            if let Some(at) = detection {
+                self.tracker = Some(start(view, time, at, self.params, frame.info.index)?);
             }
-            Some(tracker) => {
-                let update = tracker.step(view, time)?;
-                if self.anchoring {
-                    if let Some(d) = self.detector.detect(frame)? {
-                        tracker.anchor_to(d.position)?;
-                    }
+            return Ok(FollowStep::Seeking);
+        };
+        let update = tracker.step(view, time)?;
+        if let Some(at) = detection {
+            tracker.anchor_to(at)?;
+            if suppressing {
+                let disagrees = update
+                    .measured
+                    .is_none_or(|m| m.distance(&at) > RESTART_DISAGREEMENT_PX);
+                self.disagreements = if disagrees { self.disagreements + 1 } else { 0 };
+                if self.disagreements >= RESTART_AFTER {
+                    self.disagreements = 0;
+                    self.restarts += 1;
+                    *tracker = start(view, time, at, self.params, frame.info.index)?;
                 }
-                Ok(FollowStep::Tracked(update))
             }
         }
+        Ok(FollowStep::Tracked(update))
     }
+}
+
+/// The follower for a rig at `um_per_px` (when known): background suppression at high
+/// magnification ([`HIGH_MAGNIFICATION_MAX_UM_PER_PX`]) unless the detector is the template.
+pub fn follower_for(detector: Box<dyn TipDetector>, um_per_px: Option<f64>) -> Result<TipFollower> {
+    let high_magnification = um_per_px.is_some_and(|u| u <= HIGH_MAGNIFICATION_MAX_UM_PER_PX);
+    let template = detector.name() == "template";
+    let follower = TipFollower::new(detector, TrackerParams::default());
+    if high_magnification && !template {
+        follower.with_background_suppression()
+    } else {
+        Ok(follower)
+    }
+}
+
+fn start(
+    view: ImageView<'_, u8>,
+    time: Timestamp,
+    at: Point2<Px>,
+    params: TrackerParams,
+    frame_index: u64,
+) -> Result<Tracker> {
+    Tracker::start(view, time, at, params).with_context(|| {
+        format!(
+            "starting the tracker at ({:.1}, {:.1}) px, frame {frame_index}",
+            at.x, at.y
+        )
+    })
 }

@@ -6,14 +6,15 @@ use std::io::Write;
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use mm_core::{Frame, ImageView, PixelFormat, Point2, Px};
+use mm_core::{Frame, PixelFormat, Point2, Px};
 use mm_rig::{Camera, Guarded, Manipulator, ReplayCamera};
 use mm_sim::motions::{MotionKind, MotionPlan, MotionScript};
 use mm_sim::{GroundTruth, Scene, SimConfig, Simulator};
-use mm_vision::tracker::{TrackState, Tracker, TrackerParams};
+use mm_vision::tracker::TrackState;
 
 use crate::cli::{SceneArgs, TrackArgs};
 use crate::detect_cmd::detector_by_name;
+use crate::follow::{follower_for, FollowStep};
 use crate::input::read_frame;
 use crate::metrics::{accuracy, success_svg};
 use crate::output::prepare_dir;
@@ -203,9 +204,12 @@ pub fn run(args: &TrackArgs) -> Result<()> {
         Some(p) => Some(read_frame(p)?),
         None => None,
     };
-    let mut detector =
-        detector_by_name(&args.detector, template.as_ref(), &args.tool).context("--detector")?;
     let (mut source, what) = open_source(args)?;
+    let um_per_px = Some(source.um_per_px()).filter(|u| u.is_finite());
+    let detector =
+        detector_by_name(&args.detector, template.as_ref(), &args.tool, um_per_px).context("--detector")?;
+    let detector_name = detector.name();
+    let mut follower = follower_for(detector, um_per_px)?;
     prepare_dir(&args.out, args.overwrite)?;
     let trace_path = args.out.join("trace.csv");
     let mut trace = std::io::BufWriter::new(
@@ -217,16 +221,12 @@ pub fn run(args: &TrackArgs) -> Result<()> {
     )?;
 
     let mut frame = Frame::new(1, 1, PixelFormat::Gray8)?;
-    let mut luma = Vec::new();
-    let mut tracker: Option<Tracker> = None;
-    let anchoring = detector.name() != "template";
     let (mut measured, mut filtered, mut truths) = (Vec::new(), Vec::new(), Vec::new());
     let (mut lost, mut seeking) = (0u64, 0u64);
+    let mut started = false;
     let mut index = 0u64;
     while let Some(truth) = source.next(index, &mut frame)? {
         let time = frame.info.timestamp;
-        frame.luma8_into(&mut luma);
-        let view = ImageView::from_slice(&luma, frame.width(), frame.height(), 1)?;
         let fmt = |v: f64| {
             if v.is_finite() {
                 format!("{v:.4}")
@@ -235,26 +235,12 @@ pub fn run(args: &TrackArgs) -> Result<()> {
             }
         };
         let (tx, ty) = truth.map_or((f64::NAN, f64::NAN), |t| (t.x, t.y));
-        match tracker.as_mut() {
-            None => {
+        match follower.observe(&frame)? {
+            FollowStep::Seeking => {
                 seeking += 1;
-                if let Some(d) = detector.detect(&frame)? {
-                    tracker = Some(
-                        Tracker::start(view, time, d.position, TrackerParams::default()).with_context(
-                            || {
-                                format!(
-                                    "starting the tracker at ({:.1}, {:.1}) px, frame {index}",
-                                    d.position.x, d.position.y
-                                )
-                            },
-                        )?,
-                    );
-                    eprintln!(
-                        "frame {index}: {} found the tip at ({:.2}, {:.2}) px, tracking",
-                        detector.name(),
-                        d.position.x,
-                        d.position.y
-                    );
+                if follower.is_tracking() && !started {
+                    started = true;
+                    eprintln!("frame {index}: {detector_name} found the tip, tracking");
                 }
                 writeln!(
                     trace,
@@ -264,15 +250,7 @@ pub fn run(args: &TrackArgs) -> Result<()> {
                     fmt(ty)
                 )?;
             }
-            Some(t) => {
-                let u = t.step(view, time)?;
-                // Independent detections average the starting detection's offset away (the
-                // template detector would only repeat the tracker, so it is not used for this).
-                if anchoring {
-                    if let Some(d) = detector.detect(&frame)? {
-                        t.anchor_to(d.position)?;
-                    }
-                }
+            FollowStep::Tracked(u) => {
                 if u.state == TrackState::Lost {
                     lost += 1;
                 }
@@ -305,10 +283,9 @@ pub fn run(args: &TrackArgs) -> Result<()> {
     trace
         .flush()
         .with_context(|| format!("cannot write {}", trace_path.display()))?;
-    if tracker.is_none() {
+    if !follower.is_tracking() {
         bail!(
-            "the {} detector never found the tip in {index} frames of {what}; trace: {}",
-            detector.name(),
+            "the {detector_name} detector never found the tip in {index} frames of {what}; trace: {}",
             trace_path.display()
         );
     }
@@ -322,7 +299,8 @@ pub fn run(args: &TrackArgs) -> Result<()> {
         let smooth = accuracy(&filtered, &truths, upp);
         let metrics = serde_json::json!({
             "source": what,
-            "detector": detector.name(),
+            "detector": detector_name,
+            "tracker_restarts": follower.restarts(),
             "frames": index,
             "frames_seeking": seeking,
             "frames_lost": lost,
