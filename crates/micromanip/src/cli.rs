@@ -25,6 +25,15 @@ pub enum Command {
     Bench(BenchCommand),
     /// Find the tool tip in an image and print {"x_px", "y_px", "confidence"} as JSON.
     DetectTip(DetectTipArgs),
+    /// Segment an H&E image into cells or nuclei with the built-in segmenter; writes a 16-bit
+    /// label PNG (0 = background), as Cellpose and StarDist do.
+    Segment(SegmentArgs),
+    /// Score a label image against true masks: JSON with ap50 (TP/(TP+FP+FN) at IoU 0.5),
+    /// precision, recall, mean_iou and the counts.
+    ScoreMasks(ScoreMasksArgs),
+    /// Plan closed cutting paths around selected cells of a label image (dissection paper
+    /// Algorithm 1): plan.json, paths.csv (px, and µm with --calib), refused.csv, overlay.png.
+    Plan(PlanArgs),
     /// Marker-free camera-robot calibration on the simulator: find the tip, move it through a
     /// calibration trajectory, fit every method (SVDT, QT, Umeyama, affine, with and without
     /// the Kalman filter, robust variants), validate on fresh 50 µm rectangle and circle
@@ -77,6 +86,85 @@ pub struct TrackArgs {
     /// Frame rate of a recorded sequence without truth.json, for timestamps.
     #[arg(long, default_value_t = 30.0)]
     pub fps: f64,
+    /// Output folder (must not exist, or be empty, unless --overwrite).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write into a non-empty folder.
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+/// `micromanip segment ...`
+#[derive(Debug, Args)]
+pub struct SegmentArgs {
+    /// The image (PNG, TIFF or JPEG; RGB for cells).
+    #[arg(long)]
+    pub image: PathBuf,
+    /// Label image to write (16-bit PNG).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// What to segment: cells (whole cells of a 40x H&E section) or nuclei.
+    #[arg(long, default_value = "cells")]
+    pub target: String,
+    /// Cells: the image's pixel size, µm (default: the simulator's 40x, 0.203).
+    #[arg(long, allow_negative_numbers = true)]
+    pub um_per_px: Option<f64>,
+    /// Cells: typical cell diameter, µm (default 35).
+    #[arg(long, allow_negative_numbers = true)]
+    pub cell_diameter_um: Option<f64>,
+    /// Nuclei: nucleus radius, px (default: estimated from the image).
+    #[arg(long, allow_negative_numbers = true)]
+    pub nucleus_radius_px: Option<f64>,
+    /// Replace an existing output file.
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+/// `micromanip score-masks ...`
+#[derive(Debug, Args)]
+pub struct ScoreMasksArgs {
+    /// Predicted label image (8/16-bit PNG or TIFF, 0 = background).
+    #[arg(long)]
+    pub pred: PathBuf,
+    /// True label image of the same size.
+    #[arg(long)]
+    pub truth: PathBuf,
+}
+
+/// `micromanip plan ...`
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// The image the masks segment (for the overlay and the size check).
+    #[arg(long)]
+    pub image: PathBuf,
+    /// Instance label image (8/16-bit PNG or TIFF, 0 = background), e.g. from `segment` or
+    /// Cellpose.
+    #[arg(long)]
+    pub masks: PathBuf,
+    /// Cells to cut, by label: 3,7,12.
+    #[arg(long)]
+    pub cells: Option<String>,
+    /// Cut every cell (packed neighbours are refused with the reason).
+    #[arg(long)]
+    pub all: bool,
+    /// Cut every cell that is far enough from the others to be cut safely on its own.
+    #[arg(long)]
+    pub separated: bool,
+    /// Calibration file (from `calibrate`): paths also in robot µm, and the pixel size.
+    #[arg(long)]
+    pub calib: Option<PathBuf>,
+    /// Pixel size, µm (needed without --calib).
+    #[arg(long, allow_negative_numbers = true)]
+    pub um_per_px: Option<f64>,
+    /// Width of the needle's groove in the section, µm.
+    #[arg(long, default_value_t = 1.12, allow_negative_numbers = true)]
+    pub needle_width_um: f64,
+    /// Clearance kept between the groove and the cell, µm.
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    pub clearance_um: f64,
+    /// Tightest turn the needle can follow, radius in µm.
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    pub min_turn_radius_um: f64,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,

@@ -13,6 +13,8 @@
 //! - [`track_cmd`]: `micromanip track`, detection then tracking, with accuracy metrics.
 //! - [`calibrate_cmd`]: `micromanip calibrate`, marker-free camera-robot calibration.
 //! - [`follow`]: detector + tracker, the tip in every frame.
+//! - [`segment_cmd`]: `micromanip segment` and `score-masks`.
+//! - [`plan_cmd`]: `micromanip plan`, cutting paths for selected cells.
 
 pub mod bench_cmd;
 pub mod bench_vision;
@@ -23,6 +25,8 @@ pub mod follow;
 pub mod input;
 pub mod metrics;
 pub mod output;
+pub mod plan_cmd;
+pub mod segment_cmd;
 pub mod sim_cmd;
 pub mod track_cmd;
 
@@ -51,6 +55,9 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::DetectTip(args) => detect_cmd::run(&args),
         cli::Command::Track(args) => track_cmd::run(&args),
         cli::Command::Calibrate(args) => calibrate_cmd::run(&args),
+        cli::Command::Segment(args) => segment_cmd::run_segment(&args),
+        cli::Command::ScoreMasks(args) => segment_cmd::run_score(&args),
+        cli::Command::Plan(args) => plan_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

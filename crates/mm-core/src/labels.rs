@@ -146,6 +146,32 @@ impl LabelImage {
         stats
     }
 
+    /// The same objects numbered 1, 2, 3, … in the raster order of their first pixel
+    /// (background stays 0), so ids are small and stable to read off an overlay.
+    pub fn relabelled_sequential(&self) -> LabelImage {
+        let mut map = std::collections::HashMap::new();
+        let mut next = 1u32;
+        let labels = self
+            .labels
+            .iter()
+            .map(|&l| {
+                if l == BACKGROUND {
+                    BACKGROUND
+                } else {
+                    *map.entry(l).or_insert_with(|| {
+                        next += 1;
+                        next - 1
+                    })
+                }
+            })
+            .collect();
+        LabelImage {
+            width: self.width,
+            height: self.height,
+            labels,
+        }
+    }
+
     /// The non-background labels present, ascending.
     pub fn ids(&self) -> Vec<u32> {
         self.stats().into_keys().collect()
@@ -170,6 +196,13 @@ mod tests {
         assert!(!s[&3].touches_border(5, 4));
         assert!(s[&9].touches_border(5, 4));
         assert_eq!(l.max_label(), 9);
+    }
+
+    #[test]
+    fn sequential_relabelling_keeps_the_objects() {
+        let l = LabelImage::from_vec(3, 2, vec![0, 900, 900, 7, 0, 900]).unwrap();
+        let r = l.relabelled_sequential();
+        assert_eq!(r.as_slice(), &[0, 1, 1, 2, 0, 1]);
     }
 
     #[test]
