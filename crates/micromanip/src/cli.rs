@@ -140,8 +140,13 @@ pub struct PlanArgs {
     /// Instance label image (8/16-bit PNG or TIFF, 0 = background), e.g. from `segment` or
     /// Cellpose.
     #[arg(long)]
-    pub masks: PathBuf,
-    /// Cells to cut, by label: 3,7,12.
+    pub masks: Option<PathBuf>,
+    /// Manual mode: points clicked along cell outlines, a CSV with the header
+    /// `outline,x_px,y_px` (one outline id per cell, not a label used in --masks); each becomes
+    /// a smooth closed path enclosing its points.
+    #[arg(long)]
+    pub clicks: Option<PathBuf>,
+    /// Cells of --masks to cut, by label: 3,7,12.
     #[arg(long)]
     pub cells: Option<String>,
     /// Cut every cell (packed neighbours are refused with the reason).

@@ -1,17 +1,24 @@
 //! `micromanip plan`: cutting paths for selected cells of a label image (dissection paper
 //! Algorithm 1), in pixels and, with a calibration file, in µm.
 //!
-//! Writes `plan.json` (the whole plan: ordered cuts, transits, refusals with reasons, the
-//! verifier's measurements, and the µm plan when calibrated), `paths.csv` (one row per path
+//! Cells come from a label image (`--masks`, verified against it) and/or from outlines clicked
+//! by hand (`--clicks`, the paper's manual mode: each outline's points are interpolated by a
+//! closed spline and the path encloses them with the same margin and turning radius; manual
+//! paths are not checked against other selected cells). Writes `plan.json` (the whole plan:
+//! ordered cuts, transits, refusals with reasons, the mask plan's verifier measurements, and
+//! the µm plan when calibrated), `paths.csv` (one row per path
 //! point, in cutting order), `refused.csv` and `overlay.png` (the paths drawn on the image).
 
 use std::fs;
 use std::io::Write;
+use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use mm_calib::CalibrationFile;
-use mm_core::{Frame, PixelFormat, Pixels};
-use mm_plan::{plan, verify_plan, well_separated_cells, PlanParams, Selection};
+use mm_core::{Frame, PixelFormat, Pixels, Point2, Px};
+use mm_plan::{
+    plan, plan_manual, verify_plan, well_separated_cells, Plan, PlanError, PlanParams, Refusal, Selection,
+};
 use serde_json::json;
 
 use crate::cli::PlanArgs;
@@ -43,11 +50,73 @@ fn selection(args: &PlanArgs) -> Result<Option<Selection>> {
     Ok(args.all.then_some(Selection::All))
 }
 
+/// Reads `outline,x_px,y_px` rows into outlines by id, in first-appearance order.
+fn read_clicks(path: &Path) -> Result<Vec<(u32, Vec<Point2<Px>>)>> {
+    let text = fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let header: Vec<String> = lines
+        .next()
+        .map(|(_, l)| l.split(',').map(|h| h.trim().to_owned()).collect())
+        .unwrap_or_default();
+    let column = |name: &str| {
+        header.iter().position(|h| h == name).with_context(|| {
+            format!(
+                "no column {name} (expected the header outline,x_px,y_px): {}",
+                path.display()
+            )
+        })
+    };
+    let (co, cx, cy) = (column("outline")?, column("x_px")?, column("y_px")?);
+    let mut outlines: Vec<(u32, Vec<Point2<Px>>)> = Vec::new();
+    for (row, line) in lines {
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        let field = |c: usize| fields.get(c).copied().unwrap_or_default();
+        let bad = |what: &str| format!("line {}: {what}: {}", row + 1, path.display());
+        let id: u32 = field(co)
+            .parse()
+            .ok()
+            .filter(|&i| i > 0)
+            .with_context(|| bad("outline must be a positive integer id"))?;
+        let x: f64 = field(cx)
+            .parse()
+            .ok()
+            .filter(|v: &f64| v.is_finite())
+            .with_context(|| bad("x_px is not a number"))?;
+        let y: f64 = field(cy)
+            .parse()
+            .ok()
+            .filter(|v: &f64| v.is_finite())
+            .with_context(|| bad("y_px is not a number"))?;
+        match outlines.iter_mut().find(|(i, _)| *i == id) {
+            Some((_, points)) => points.push(Point2::new(x, y)),
+            None => outlines.push((id, vec![Point2::new(x, y)])),
+        }
+    }
+    if outlines.is_empty() {
+        bail!("no clicked points: {}", path.display());
+    }
+    Ok(outlines)
+}
+
 /// Runs `plan`.
 pub fn run(args: &PlanArgs) -> Result<()> {
     let image = read_frame(&args.image)?;
-    let labels = read_labels(&args.masks)?;
-    check_labels_fit(&labels, image.width(), image.height(), &args.masks)?;
+    let (width, height) = (image.width(), image.height());
+    let labels = match &args.masks {
+        Some(path) => {
+            let labels = read_labels(path)?;
+            check_labels_fit(&labels, width, height, path)?;
+            Some(labels)
+        }
+        None => None,
+    };
+    let clicks = match &args.clicks {
+        Some(path) => Some(read_clicks(path)?),
+        None => None,
+    };
+    if labels.is_none() && clicks.is_none() {
+        bail!("give --masks labels.png (cells from a segmentation) and/or --clicks clicks.csv (manual outlines)");
+    }
     let calibration = match &args.calib {
         Some(path) => Some(CalibrationFile::load(path)?),
         None => None,
@@ -73,22 +142,42 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         args.min_turn_radius_um / um_per_px,
     );
     params.validate().context("planning parameters")?;
-    let selection = match selection(args)? {
-        Some(s) => s,
-        None => Selection::Cells(well_separated_cells(&labels, &params)?),
-    };
-    prepare_dir(&args.out, args.overwrite)?;
-    let plan = plan(&labels, &selection, &params, None)?;
-    let check = verify_plan(&labels, &plan);
-    if !check.passes(&plan.params) {
-        bail!("a planned path failed verification (a bug, please report it): {check:?}");
+    let (mut selected, mut paths, mut refused, mut check) = (Vec::new(), Vec::new(), Vec::new(), None);
+    if let Some(labels) = &labels {
+        let selection = match selection(args)? {
+            Some(s) => s,
+            None => Selection::Cells(well_separated_cells(labels, &params)?),
+        };
+        let masks_plan = plan(labels, &selection, &params, None)?;
+        let masks_check = verify_plan(labels, &masks_plan);
+        if !masks_check.passes(&masks_plan.params) {
+            bail!("a planned path failed verification (a bug, please report it): {masks_check:?}");
+        }
+        selected = masks_plan.selected;
+        paths = masks_plan.cuts;
+        refused = masks_plan.refused;
+        check = Some(masks_check);
     }
+    for (id, points) in clicks.into_iter().flatten() {
+        if selected.contains(&id) || labels.as_ref().is_some_and(|l| l.stats().contains_key(&id)) {
+            bail!("--clicks outline {id} is also a label of --masks; give manual outlines ids of their own");
+        }
+        selected.push(id);
+        match plan_manual(id, &points, width, height, &params) {
+            Ok(path) => paths.push(path),
+            Err(PlanError::Unplannable { cell, reason }) => refused.push(Refusal { cell, reason }),
+            Err(e) => return Err(e).with_context(|| format!("--clicks outline {id}")),
+        }
+    }
+    prepare_dir(&args.out, args.overwrite)?;
+    let plan = Plan::assemble(params, (width, height), selected, paths, refused, None);
     let robot = calibration.as_ref().map(|c| plan.to_robot(&c.robot_from_image()));
 
     let plan_path = args.out.join("plan.json");
     let document = json!({
         "image": args.image.display().to_string(),
-        "masks": args.masks.display().to_string(),
+        "masks": args.masks.as_ref().map(|p| p.display().to_string()),
+        "clicks": args.clicks.as_ref().map(|p| p.display().to_string()),
         "um_per_px": um_per_px,
         "plan": plan,
         "steps": plan.steps(),
@@ -143,7 +232,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
 }
 
 /// The image in colour with every path drawn 3 px wide and its start marked.
-fn overlay(image: &Frame, plan: &mm_plan::Plan) -> Result<Frame> {
+fn overlay(image: &Frame, plan: &Plan) -> Result<Frame> {
     let (w, h) = (image.width(), image.height());
     let mut rgb = Vec::with_capacity(w as usize * h as usize * 3);
     match image.pixels() {

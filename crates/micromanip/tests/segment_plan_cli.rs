@@ -219,3 +219,96 @@ fn plans_paths_around_segmented_sim_cells_in_px_and_um() {
         assert!(stderr(&o).contains(expected), "{expected}: {}", stderr(&o));
     }
 }
+
+/// Even-odd rule: is `p` inside the closed polygon `poly`?
+fn inside(poly: &[(f64, f64)], p: (f64, f64)) -> bool {
+    let mut inside = false;
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+        if (a.1 > p.1) != (b.1 > p.1) && p.0 < a.0 + (p.1 - a.1) * (b.0 - a.0) / (b.1 - a.1) {
+            inside = !inside;
+        }
+    }
+    inside
+}
+
+#[test]
+fn manual_clicks_become_a_closed_path_around_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    let o = micromanip(&[
+        "sim",
+        "render",
+        "--scene",
+        "tissue",
+        "--seed",
+        "3",
+        "--out",
+        &path("t.png"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let clicks: Vec<(f64, f64)> = (0..7)
+        .map(|k| {
+            let a = std::f64::consts::TAU * f64::from(k) / 7.0;
+            (300.0 + 60.0 * a.cos(), 700.0 + 45.0 * a.sin())
+        })
+        .collect();
+    let mut csv = String::from("outline,x_px,y_px\n");
+    for (x, y) in &clicks {
+        csv.push_str(&format!("5,{x},{y}\n"));
+    }
+    let clicks_csv = common::write(dir.path(), "clicks.csv", &csv);
+    let o = micromanip(&[
+        "plan",
+        "--image",
+        &path("t.png"),
+        "--clicks",
+        &clicks_csv,
+        "--um-per-px",
+        "0.203125",
+        "--out",
+        &path("manual"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path("manual/plan.json")).unwrap()).unwrap();
+    let cut = &doc["plan"]["cuts"][0];
+    assert_eq!(cut["source"], "manual");
+    let points: Vec<(f64, f64)> = cut["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p[0].as_f64().unwrap(), p[1].as_f64().unwrap()))
+        .collect();
+    assert_eq!(points.first(), points.last(), "closed");
+    let margin_px = (1.12 + 1.0) / 0.203125;
+    for &c in &clicks {
+        assert!(inside(&points, c), "click {c:?} not enclosed");
+        let nearest = points
+            .iter()
+            .map(|p| (p.0 - c.0).hypot(p.1 - c.1))
+            .fold(f64::MAX, f64::min);
+        assert!(
+            nearest >= margin_px - 0.5,
+            "click {c:?} only {nearest:.2} px from the path"
+        );
+    }
+    let bad = common::write(dir.path(), "bad.csv", "outline,x_px,y_px\n1,nan,3\n");
+    let o = micromanip(&[
+        "plan",
+        "--image",
+        &path("t.png"),
+        "--clicks",
+        &bad,
+        "--um-per-px",
+        "0.2",
+        "--out",
+        &path("b"),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("x_px is not a number") && stderr(&o).contains("bad.csv"),
+        "{}",
+        stderr(&o)
+    );
+}
