@@ -66,6 +66,18 @@ pub enum VisionError {
         /// Frame height.
         frame_height: u32,
     },
+    /// A region of interest is smaller than a measure's kernel.
+    #[error("{measure} needs a region of interest of at least {min_side_px}x{min_side_px} px, got {width}x{height}")]
+    RoiTooSmall {
+        /// The measure.
+        measure: &'static str,
+        /// Given width.
+        width: u32,
+        /// Given height.
+        height: u32,
+        /// Smallest side the measure takes, px.
+        min_side_px: u32,
+    },
     /// A core type refused the input (e.g. a region outside the image).
     #[error(transparent)]
     Core(#[from] mm_core::CoreError),

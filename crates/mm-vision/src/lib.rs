@@ -17,6 +17,8 @@
 //! - [`kalman::KalmanFilter`]: the 2-D constant-velocity filter (dissection paper eq. 8–10).
 //! - [`background::Darkening`]: leaky-maximum background and darkening image `1 − G/B`, which
 //!   removes a static specimen's texture so the tracker follows the tool (tissue at 40x).
+//! - [`focus::FocusMeasure`]: how sharp a region of interest is — DFTS's histogram variance,
+//!   normalised variance, Tenengrad, Brenner, Laplacian variance ([`focus::FocusMeasureKind`]).
 //! - [`segment::segment`] with [`segment::SegmentParams`] (`cells_40x()`, `nuclei()`): built-in
 //!   instance segmentation of H&E images (whole cells or nuclei) to a [`mm_core::LabelImage`];
 //!   [`segment::score_masks`]: AP@0.5, precision, recall, mean IoU against ground truth.
@@ -57,6 +59,7 @@ pub mod background;
 pub mod detect;
 pub mod error;
 pub mod filters;
+pub mod focus;
 pub mod geometric;
 pub mod harris;
 pub mod integral;
