@@ -34,6 +34,10 @@ pub enum Command {
     /// Plan closed cutting paths around selected cells of a label image (dissection paper
     /// Algorithm 1): plan.json, paths.csv (px, and µm with --calib), refused.csv, overlay.png.
     Plan(PlanArgs),
+    /// ROI-specific self-focusing: bring the tool tip to the focal plane on the simulator
+    /// (--sim, report.json with moves, travel, time, final distance from focus), or choose the
+    /// in-focus plane of a real z-stack (--stack, JSON on stdout).
+    Focus(FocusArgs),
     /// Marker-free camera-robot calibration on the simulator: find the tip, move it through a
     /// calibration trajectory, fit every method (SVDT, QT, Umeyama, affine, with and without
     /// the Kalman filter, robust variants), validate on fresh 50 µm rectangle and circle
@@ -89,6 +93,53 @@ pub struct TrackArgs {
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,
+    /// Write into a non-empty folder.
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+/// `micromanip focus ...`
+#[derive(Debug, Args)]
+pub struct FocusArgs {
+    /// Self-focus on the simulator: tissue, dfts, clutter or pipette.
+    #[arg(long)]
+    pub sim: Option<String>,
+    /// A real z-stack instead: a folder of numbered planes (e.g. stack0.0.jpg … stack0.16.jpg),
+    /// in order of height.
+    #[arg(long)]
+    pub stack: Option<PathBuf>,
+    /// Simulator seed.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Simulator config (TOML over the scene's defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Simulator: the tip starts this far above (+) or below (−) the focal plane, µm.
+    #[arg(long, default_value_t = 375.0, allow_negative_numbers = true)]
+    pub start_offset_um: f64,
+    /// Search: bracket (coarse bracket, then a fitted focus curve; fewer moves) or dfts (the
+    /// DFTS paper's Table I).
+    #[arg(long, default_value = "bracket")]
+    pub strategy: String,
+    /// Focus measure: histogram_variance (DFTS), normalized_variance, tenengrad, brenner,
+    /// laplacian_variance.
+    #[arg(long, default_value = "tenengrad")]
+    pub measure: String,
+    /// The tool: steel (sharpest at focus) or glass (a phase object: the dip between halos).
+    #[arg(long, default_value = "steel")]
+    pub tool: String,
+    /// Actuation speed the reported time is computed at, µm/s (the DFTS paper: 125).
+    #[arg(long, default_value_t = 125.0, allow_negative_numbers = true)]
+    pub speed_um_per_s: f64,
+    /// Stack: only files whose names start with this (several stacks in one folder).
+    #[arg(long, default_value = "")]
+    pub prefix: String,
+    /// Stack: side of the region of interest centred on the detected tip, px.
+    #[arg(long, default_value_t = 32)]
+    pub roi_px: u32,
+    /// Output folder for --sim (must not exist, or be empty, unless --overwrite).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
     /// Write into a non-empty folder.
     #[arg(long)]
     pub overwrite: bool,

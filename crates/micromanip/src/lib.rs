@@ -12,6 +12,7 @@
 //! - [`detect_cmd`]: `micromanip detect-tip`, the tip in one image as JSON.
 //! - [`track_cmd`]: `micromanip track`, detection then tracking, with accuracy metrics.
 //! - [`calibrate_cmd`]: `micromanip calibrate`, marker-free camera-robot calibration.
+//! - [`focus_cmd`]: `micromanip focus`, self-focusing on the simulator or a real z-stack.
 //! - [`follow`]: detector + tracker, the tip in every frame.
 //! - [`segment_cmd`]: `micromanip segment` and `score-masks`.
 //! - [`plan_cmd`]: `micromanip plan`, cutting paths for selected cells.
@@ -21,6 +22,7 @@ pub mod bench_vision;
 pub mod calibrate_cmd;
 pub mod cli;
 pub mod detect_cmd;
+pub mod focus_cmd;
 pub mod follow;
 pub mod input;
 pub mod metrics;
@@ -55,6 +57,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::DetectTip(args) => detect_cmd::run(&args),
         cli::Command::Track(args) => track_cmd::run(&args),
         cli::Command::Calibrate(args) => calibrate_cmd::run(&args),
+        cli::Command::Focus(args) => focus_cmd::run(&args),
         cli::Command::Segment(args) => segment_cmd::run_segment(&args),
         cli::Command::ScoreMasks(args) => segment_cmd::run_score(&args),
         cli::Command::Plan(args) => plan_cmd::run(&args),
