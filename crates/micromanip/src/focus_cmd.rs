@@ -163,7 +163,10 @@ pub fn run(args: &FocusArgs) -> Result<()> {
     let optics = optics_for(&args.tool)?;
     measure_by_name(&args.measure)?;
     if !["bracket", "dfts"].contains(&args.strategy.as_str()) {
-        bail!("--strategy {:?} is not a search; choose bracket or dfts", args.strategy);
+        bail!(
+            "--strategy {:?} is not a search; choose bracket or dfts",
+            args.strategy
+        );
     }
     match (&args.sim, &args.stack) {
         (Some(scene), None) => run_sim(args, scene, optics),
