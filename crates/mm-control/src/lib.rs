@@ -20,6 +20,9 @@
 //!   glass); [`curve::find_dip`], [`curve::parabola_vertex`]: the curve analysis underneath.
 //! - [`DepthCompensator`]: while the tip moves in the plane, nudges z to keep the tracked
 //!   template's NCC score at its maximum.
+//! - [`Mpc`]: eq. 14 path following — [`Mpc::step`] from the measured tip and the next N
+//!   reference points to the velocity to apply ([`MpcParams`], [`PServo`] the baseline,
+//!   [`sample_closed_path`] the reference from a closed path).
 //!
 //! ## Conventions
 //! Heights are µm along the axis the caller moves the tool on (the robot's z, up positive, away
@@ -61,6 +64,7 @@ pub mod curve;
 pub mod depth;
 pub mod dfts;
 pub mod error;
+pub mod mpc;
 pub mod search;
 
 pub use bracket::{BracketFitParams, BracketFitSearch, Direction};
@@ -68,4 +72,5 @@ pub use curve::{choose_plane, CurveShape, PlaneChoice, ToolOptics};
 pub use depth::{DepthCompensationParams, DepthCompensator, DepthMethod, DepthState};
 pub use dfts::{DftsLoop, DftsParams, DftsSearch};
 pub use error::ControlError;
+pub use mpc::{sample_closed_path, ClosedReference, Mpc, MpcParams, MpcStep, PServo, ReferenceParams};
 pub use search::{FocusOutcome, FocusSample, FocusSearch, FocusStep, MotionCost, StopReason};
