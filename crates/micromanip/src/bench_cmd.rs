@@ -18,6 +18,7 @@ const WARM_UP_FRAMES: u64 = 5;
 pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Vision(args) => crate::bench_vision::run(&args),
+        BenchCommand::Control(args) => crate::bench_control::run(&args),
         BenchCommand::Sim { scene, reps } => {
             if reps == 0 {
                 bail!("--reps must be at least 1");

@@ -393,6 +393,24 @@ pub enum BenchCommand {
     /// Time the vision operations on a recorded sequence and a template, with op names as in
     /// `../shared/bench/` so the lines join with the OpenCV baselines on (op, size, threads).
     Vision(BenchVisionArgs),
+    /// Time the MPC step (eq. 14) on the MPC problem of `../shared/bench/` (manifest.json and
+    /// mpc_ref.csv), beside the proportional servo; JSON lines like `bench vision`.
+    Control(BenchControlArgs),
+}
+
+/// `micromanip bench control ...`
+#[derive(Debug, Args)]
+pub struct BenchControlArgs {
+    /// Folder with `manifest.json` (its `mpc` entry) and the reference CSV, as
+    /// `../shared/bench/make_inputs.py` writes it.
+    #[arg(long)]
+    pub inputs: PathBuf,
+    /// Timed passes of the closed loop (at least 3), after one warm-up pass.
+    #[arg(long, default_value_t = 20)]
+    pub passes: usize,
+    /// Threads (the controller is single-threaded; other values are refused).
+    #[arg(long, default_value_t = 1)]
+    pub threads: u32,
 }
 
 /// `micromanip bench vision ...`

@@ -18,6 +18,7 @@
 //! - [`plan_cmd`]: `micromanip plan`, cutting paths for selected cells.
 
 pub mod bench_cmd;
+pub mod bench_control;
 pub mod bench_vision;
 pub mod calibrate_cmd;
 pub mod cli;

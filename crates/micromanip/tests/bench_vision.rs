@@ -174,3 +174,48 @@ fn bench_vision_refuses_threads_missing_folders_and_oversized_templates() {
     let e = run(&["--frames", rec, "--template", big.to_str().unwrap()]);
     assert!(e.contains("larger than the 160x128 frames"), "{e}");
 }
+
+/// `bench control` on the MPC problem of `../shared/bench/` (its reference CSV is copied in
+/// mm-control's test data; the manifest entry is written here as `make_inputs.py` writes it).
+/// The closed loop's mean tracking error must equal OSQP's on the same problem (5.7086 µm in
+/// `baseline_cv.py`'s accuracy line, OSQP at eps 1e-4).
+#[test]
+fn bench_control_times_the_mpc_and_reproduces_the_baselines_closed_loop() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference =
+        std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../mm-control/tests/data/mpc_ref.csv");
+    std::fs::copy(&reference, dir.path().join("mpc_ref.csv")).unwrap();
+    let manifest = r#"{"mpc": {"file": "mpc_ref.csv", "dt": 0.03333333333333333, "N": 20, "rho": 0.05, "steps": 300,
+        "x_min": [-100.0, -60.0], "x_max": [100.0, 60.0], "u_min": [-120.0, -120.0], "u_max": [120.0, 120.0],
+        "x0": [0.0, 0.0], "u_prev0": [0.0, 0.0]}}"#;
+    std::fs::write(dir.path().join("manifest.json"), manifest).unwrap();
+    let o = common::micromanip(&[
+        "bench",
+        "control",
+        "--inputs",
+        dir.path().to_str().unwrap(),
+        "--passes",
+        "3",
+    ]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let by_op = |op: &str| {
+        lines
+            .iter()
+            .find(|l| l["op"] == op)
+            .unwrap_or_else(|| panic!("no {op}"))
+    };
+    let step = by_op("mpc/N20/update+solve");
+    assert_eq!(step["baseline_op"], "mpc/osqp_N20/update+solve");
+    assert_eq!(step["size"], "80var_120con");
+    assert!(step["median_us"].as_f64().unwrap() > 0.0);
+    let accuracy = by_op("accuracy/mpc_N20")["mean_track_err_um"].as_f64().unwrap();
+    assert!((accuracy - 5.7086).abs() < 2e-3, "mean tracking error {accuracy}");
+    assert!(by_op("accuracy/servo_p")["mean_track_err_um"].as_f64().unwrap() > accuracy);
+    let bad = common::micromanip(&["bench", "control", "--inputs", "/nonexistent-dir"]);
+    assert!(!bad.status.success());
+    assert!(common::stderr(&bad).contains("manifest.json"));
+}
