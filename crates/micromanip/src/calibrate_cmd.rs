@@ -36,7 +36,7 @@ use crate::output::prepare_dir;
 use crate::sim_cmd::{load_config, positive};
 
 /// The seeking square's side, as a share of the smaller side of the view.
-const SEEK_SQUARE_SHARE_OF_VIEW: f64 = 0.08;
+pub(crate) const SEEK_SQUARE_SHARE_OF_VIEW: f64 = 0.08;
 /// Seconds per side of the seeking square.
 const SEEK_SECONDS_PER_SIDE: f64 = 0.5;
 /// Give up seeking after this many seeking squares.
@@ -47,28 +47,28 @@ const MAX_MOVE_FRAMES: u64 = 3000;
 /// One settled point: the robot's reported position, the measured and the filtered tip, and
 /// (simulator) where the tip really was in the image.
 #[derive(Clone, Copy, Debug)]
-struct Settled {
+pub(crate) struct Settled {
     robot: Point3<Um>,
     measured: Point2<Px>,
     filtered: Point2<Px>,
     truth: Point2<Px>,
 }
 
-struct Rig {
-    camera: SimCamera,
-    arm: Guarded<SimManipulator>,
-    truth: GroundTruth,
-    follower: TipFollower,
-    frame: Frame,
-    frames: u64,
-    lost: u64,
-    speed_um_per_s: f64,
-    approach_um: f64,
+pub(crate) struct Rig {
+    pub(crate) camera: SimCamera,
+    pub(crate) arm: Guarded<SimManipulator>,
+    pub(crate) truth: GroundTruth,
+    pub(crate) follower: TipFollower,
+    pub(crate) frame: Frame,
+    pub(crate) frames: u64,
+    pub(crate) lost: u64,
+    pub(crate) speed_um_per_s: f64,
+    pub(crate) approach_um: f64,
 }
 
 impl Rig {
     /// Grabs and follows one frame.
-    fn step(&mut self) -> Result<FollowStep> {
+    pub(crate) fn step(&mut self) -> Result<FollowStep> {
         self.camera.grab(&mut self.frame)?;
         self.frames += 1;
         let step = self.follower.observe(&self.frame)?;
@@ -81,7 +81,7 @@ impl Rig {
     }
 
     /// Moves to `target` and follows the tip until the move has ended.
-    fn move_to(&mut self, target: Point3<Um>) -> Result<()> {
+    pub(crate) fn move_to(&mut self, target: Point3<Um>) -> Result<()> {
         self.arm.send(Command::MoveTo {
             target,
             speed_um_per_s: self.speed_um_per_s,
@@ -102,7 +102,7 @@ impl Rig {
     }
 
     /// Moves the tool around a small square until the detector has found the tip.
-    fn seek(&mut self, centre: Point3<Um>, side_um: f64) -> Result<()> {
+    pub(crate) fn seek(&mut self, centre: Point3<Um>, side_um: f64) -> Result<()> {
         let h = side_um / 2.0;
         let corners = [(-h, -h), (h, -h), (h, h), (-h, h), (0.0, 0.0)];
         // Slow enough for the motion cue's consensus, a few px per frame.
@@ -125,7 +125,12 @@ impl Rig {
 
     /// Visits each target, lets it settle and measures the tip; points where the tracker lost
     /// the tip are counted and left out.
-    fn visit(&mut self, targets: &[Point3<Um>], settle_frames: u32, average_frames: u32) -> Result<Visit> {
+    pub(crate) fn visit(
+        &mut self,
+        targets: &[Point3<Um>],
+        settle_frames: u32,
+        average_frames: u32,
+    ) -> Result<Visit> {
         let mut visit = Visit::default();
         for &target in targets {
             // Always arrive from the same side, so the backlash is taken up the same way at
@@ -171,13 +176,13 @@ impl Rig {
 }
 
 #[derive(Debug, Default)]
-struct Visit {
-    points: Vec<Settled>,
-    lost_points: usize,
+pub(crate) struct Visit {
+    pub(crate) points: Vec<Settled>,
+    pub(crate) lost_points: usize,
 }
 
 impl Visit {
-    fn observations(&self, filtered: bool) -> Vec<TipObservation> {
+    pub(crate) fn observations(&self, filtered: bool) -> Vec<TipObservation> {
         self.points
             .iter()
             .map(|p| TipObservation {

@@ -46,6 +46,54 @@ pub enum Command {
     /// Detect the tip, then track it frame by frame (NCC template + Kalman filter); write
     /// trace.csv and, where ground truth exists, metrics.json and success.svg.
     Track(TrackArgs),
+    /// The dissection workflow on the simulator: find and calibrate the tip, segment the
+    /// section, plan cuts around well-separated cells and follow each under MPC with the tip
+    /// in the section; write report.json (outcome per cell, path error, time) and trace.csv.
+    Dissect(DissectArgs),
+}
+
+/// `micromanip dissect ...`
+#[derive(Debug, Args)]
+pub struct DissectArgs {
+    /// Simulator scene with a section to cut: tissue.
+    #[arg(long)]
+    pub sim: String,
+    /// Simulator seed.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Simulator config (TOML over the scene's defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Cells to cut: separated (every well-separated cell) or labels of the (sequentially
+    /// relabelled) segmentation: 3,7.
+    #[arg(long, default_value = "separated")]
+    pub cells: String,
+    /// Instance label image to use instead of the built-in segmentation (relabelled
+    /// sequentially).
+    #[arg(long)]
+    pub masks: Option<PathBuf>,
+    /// Cut at most this many of the selected cells.
+    #[arg(long, default_value_t = 3)]
+    pub max_cells: usize,
+    /// Path speed of the reference on straight stretches, µm/s.
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    pub speed_um_per_s: f64,
+    /// MPC horizon, control periods (camera frames).
+    #[arg(long, default_value_t = 20)]
+    pub horizon: usize,
+    /// Clearance kept between the groove and the cell, µm (as `plan`).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    pub clearance_um: f64,
+    /// Cutting depth: the tip this far below the section's top, µm (default 1.5: the slot
+    /// the tilted needle ploughs behind its apex grows with depth and damages the cell).
+    #[arg(long, allow_negative_numbers = true)]
+    pub depth_um: Option<f64>,
+    /// Output folder (must not exist, or be empty, unless --overwrite).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write into a non-empty folder.
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
 /// `micromanip track ...`

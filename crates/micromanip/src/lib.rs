@@ -16,6 +16,7 @@
 //! - [`follow`]: detector + tracker, the tip in every frame.
 //! - [`segment_cmd`]: `micromanip segment` and `score-masks`.
 //! - [`plan_cmd`]: `micromanip plan`, cutting paths for selected cells.
+//! - [`dissect_cmd`]: `micromanip dissect`, calibrate, segment, plan and cut on the simulator.
 
 pub mod bench_cmd;
 pub mod bench_control;
@@ -23,6 +24,7 @@ pub mod bench_vision;
 pub mod calibrate_cmd;
 pub mod cli;
 pub mod detect_cmd;
+pub mod dissect_cmd;
 pub mod focus_cmd;
 pub mod follow;
 pub mod input;
@@ -62,6 +64,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::Segment(args) => segment_cmd::run_segment(&args),
         cli::Command::ScoreMasks(args) => segment_cmd::run_score(&args),
         cli::Command::Plan(args) => plan_cmd::run(&args),
+        cli::Command::Dissect(args) => dissect_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

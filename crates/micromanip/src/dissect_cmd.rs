@@ -1,0 +1,577 @@
+//! `micromanip dissect`: the dissection workflow end to end on the simulator (dissection paper,
+//! first cut): find and calibrate the tip, segment the section, plan cuts, and follow each
+//! path under MPC with the tip inside the section.
+//!
+//! The steps:
+//! 1. The tip starts in focus 1 µm above the section, as for `calibrate`.
+//! 2. Calibration reuses `calibrate`'s rig loop: seek with the motion cue, visit the 4x4
+//!    rectangle, fit an affine map (no validation runs) → `robot_from_image`.
+//! 3. The first frame grabbed at rest after calibration, with the focal plane moved to the
+//!    middle of the section for it (the section is blurred from the calibration plane), is segmented (or `--masks` is read),
+//!    relabelled sequentially and planned as `plan` does (needle 1.12 µm, clearance 1 µm, turn
+//!    radius 2 µm); the plan goes to robot µm through the fitted map.
+//! 4. Per cut: move above its start at the calibration plane, lower to the cutting depth, follow
+//!    the path under MPC (eq. 14) at one command per camera frame, then lift.
+//! 5. `report.json` (per cell: outcome from the simulator's ground truth, path error, time) and
+//!    `trace.csv` (per following frame).
+//!
+//! ## Cutting depth
+//! The section is `specimen.thickness_um` thick on the slide (stage z = 0); the calibration
+//! plane puts the tip at stage z = thickness + 1 µm. Any depth below the top cuts, but the
+//! needle, tilted 35° to the slide, also ploughs a slot from its apex back along its axis for
+//! `depth / tan 35°` (the simulator's cutting model): 4.3 µm at the 40 % height first proposed
+//! (depth 3 µm of 5), which reaches into the cell on the side the needle points to and damaged
+//! every cell tried (seeds 3 and 7, even on the true masks). The default is therefore 1.5 µm
+//! below the top (`--depth-um`; at most 60 % of the section): a 2.1 µm slot. The robot's z axis
+//! is tilted against the stage by up to the mounting's tilt (≤ 2° by default), so across a
+//! 40 µm path the depth drifts by up to ±0.7 µm from the start's; at 1 µm that lifted the tip
+//! out of the section on part of the path and left 4 of 40 cells not freed over seeds 1–20
+//! (640x512), all four intact at 1.5 µm. Over the same 20 seeds (3 cells at most each, 40
+//! cut): 1 µm gave 28 intact (70 %), 7 damaged, 5 not freed, 1 run stopped on a lost tip;
+//! 1.5 µm gave 29 intact (72.5 %), 10 damaged, 1 not freed, 3 runs stopped on a lost tip. The focal
+//! plane follows the tip down (and back up), so the tracker sees the tip in focus while it
+//! cuts, as in `mm-vision/tests/tracking_tissue.rs`.
+//!
+//! ## Following
+//! Every frame: the tracker's tip (the NCC measurement, else the Kalman estimate), px →
+//! `robot_from_image` → µm; one frame of latency is compensated as the MPC docs describe
+//! (predict `x + Δt·u_pending`, reference window shifted by one period); the MPC's `u` goes out
+//! as `Command::Velocity` (z velocity 0) through `Guarded`. The lap ends when the reference has
+//! been run once (two periods past its start, so the groove closes). A lost tip or a device
+//! fault stops the tool, lifts it and ends the run with the reason in the report.
+//!
+//! ## Path error
+//! `path_error_um`, per cut over the following frames: the true tip in the image (simulator
+//! ground truth, mid-exposure) to the planned pixel polyline, times the nominal pixel size:
+//! what the cell sees, control and calibration error together. `robot_frame_path_error_um` is
+//! the true tip in the robot frame against the planned robot-frame polyline; it runs
+//! 0.1–0.4 µm higher because the calibration pairs the image with the robot's *reported*
+//! position after an approach from −x, −y (backlash, 0.3 µm, taken up one way), while the true
+//! position carries the backlash of the current direction of travel, and the 2-D map was fitted
+//! at the calibration plane, not at the cutting depth. It is reported, not used for judging.
+
+use std::fs;
+use std::io::Write;
+
+use anyhow::{bail, Context, Result};
+use mm_calib::{
+    calibrate, generate, ErrorStats, FieldOfView, Method, PixelScale, Shape, Solver, TrajectorySpec,
+};
+use mm_control::{sample_closed_path, Mpc, MpcParams, ReferenceParams};
+use mm_core::{Affine2, Frame, LabelImage, PixelFormat, Point2, Point3, Px, Um, Vector2, Vector3};
+use mm_plan::{plan, verify_plan, well_separated_cells, PlanParams, Selection};
+use mm_rig::{Command, Focus, Guarded, Manipulator};
+use mm_sim::{Outcome, Simulator};
+use mm_vision::segment::{segment, SegmentParams};
+use mm_vision::tracker::TrackState;
+use serde_json::json;
+
+use crate::calibrate_cmd::{Rig, SEEK_SQUARE_SHARE_OF_VIEW};
+use crate::cli::{DissectArgs, SceneArgs};
+use crate::detect_cmd::detector_by_name;
+use crate::follow::{follower_for, FollowStep};
+use crate::input::{check_labels_fit, read_labels};
+use crate::output::prepare_dir;
+use crate::sim_cmd::{load_config, positive};
+
+/// The calibration plane this far above the section's top, µm (as `calibrate`'s default).
+const PLANE_ABOVE_SECTION_UM: f64 = 1.0;
+/// The default cutting depth below the section's top, µm (module docs).
+const DEFAULT_DEPTH_UM: f64 = 1.5;
+/// At most this share of the section's thickness (thin sections).
+const DEPTH_SHARE: f64 = 0.6;
+/// Lowering and lifting in steps of at most this, µm, the focus following each.
+const Z_STEP_UM: f64 = 0.5;
+/// Speed of lowering and lifting, µm/s.
+const Z_SPEED_UM_PER_S: f64 = 5.0;
+/// Planning parameters, µm (as `plan`'s defaults; the clearance is `--clearance-um`).
+const NEEDLE_WIDTH_UM: f64 = 1.12;
+const MIN_TURN_RADIUS_UM: f64 = 2.0;
+/// Calibration as `calibrate`'s defaults.
+const SETTLE_FRAMES: u32 = 15;
+const AVERAGE_FRAMES: u32 = 5;
+const APPROACH_UM: f64 = 5.0;
+const CALIBRATION_STEP_UM: f64 = 50.0;
+/// MPC input-increment weight ρ, s².
+const MPC_RHO: f64 = 0.05;
+/// Reference acceleration limit, µm/s².
+const REFERENCE_ACCEL_UM_PER_S2: f64 = 200.0;
+/// The MPC's speed limit as a multiple of the path speed.
+const U_MAX_OVER_SPEED: f64 = 3.0;
+/// The MPC's workspace box: the path's bounding box grown by this, µm.
+const WORKSPACE_MARGIN_UM: f64 = 20.0;
+
+/// Why the run ended early.
+#[derive(Debug)]
+struct Abort {
+    cell: u32,
+    reason: String,
+}
+
+/// Distance from `p` to the closed polyline `path`.
+fn distance_to_closed<S: mm_core::Space>(p: Point2<S>, path: &[Point2<S>]) -> f64 {
+    let n = path.len();
+    (0..n)
+        .map(|i| {
+            let (a, b) = (path[i], path[(i + 1) % n]);
+            let ab = b - a;
+            let len2 = ab.dot(&ab);
+            let t = if len2 > 0.0 {
+                ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            p.distance(&(a + ab * t))
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn stats_json(errors: &[f64]) -> serde_json::Value {
+    match ErrorStats::from_errors(errors) {
+        Ok(s) => json!({
+            "count": s.count, "mean": s.mean, "median": s.median, "q1": s.q1, "q3": s.q3,
+            "min": s.min, "max": s.max, "rms": s.rms,
+        }),
+        Err(_) => serde_json::Value::Null,
+    }
+}
+
+fn outcome_name(o: Outcome) -> &'static str {
+    match o {
+        Outcome::Intact => "intact",
+        Outcome::Damaged => "damaged",
+        Outcome::NotFreed => "not_freed",
+    }
+}
+
+/// The true cell (simulator label) covering most of segmented cell `cell`'s pixels, and the
+/// intersection over union of the two masks.
+fn true_cell(labels: &LabelImage, truth: &[u32], cell: u32) -> Option<(u32, f64)> {
+    let mut counts = std::collections::BTreeMap::<u32, usize>::new();
+    for (&l, &t) in labels.as_slice().iter().zip(truth) {
+        if l == cell && t != 0 {
+            *counts.entry(t).or_default() += 1;
+        }
+    }
+    let (id, overlap) = counts.into_iter().max_by_key(|&(_, c)| c)?;
+    let union = labels
+        .as_slice()
+        .iter()
+        .zip(truth)
+        .filter(|&(&l, &t)| l == cell || t == id)
+        .count();
+    Some((id, overlap as f64 / union.max(1) as f64))
+}
+
+/// Moves the tip (and the focal plane with it) from `from_z` to `to_z` robot µm in small
+/// steps; `focal_from` is the focal plane at `from_z`. Returns a reason when the tip was lost.
+fn move_z(
+    rig: &mut Rig,
+    focus: &mut mm_sim::SimFocus,
+    xy: Point2<Um>,
+    from_z: f64,
+    to_z: f64,
+    focal_from: f64,
+) -> Result<Option<String>> {
+    let steps = ((to_z - from_z).abs() / Z_STEP_UM).ceil().max(1.0) as usize;
+    let speed = std::mem::replace(&mut rig.speed_um_per_s, Z_SPEED_UM_PER_S);
+    let lost_before = rig.lost;
+    for i in 1..=steps {
+        let z = from_z + (to_z - from_z) * i as f64 / steps as f64;
+        focus.move_z_to(focal_from + (z - from_z))?;
+        if let Err(e) = rig.move_to(Point3::new(xy.x, xy.y, z)) {
+            rig.speed_um_per_s = speed;
+            return Ok(Some(format!("{e:#}")));
+        }
+    }
+    rig.speed_um_per_s = speed;
+    Ok((rig.lost > lost_before).then(|| "the tracker lost the tip while the tool moved in z".to_owned()))
+}
+
+/// Runs `dissect`.
+pub fn run(args: &DissectArgs) -> Result<()> {
+    if args.max_cells == 0 {
+        bail!("--max-cells must be at least 1");
+    }
+    let path_speed = positive("--speed-um-per-s", Some(args.speed_um_per_s))?.unwrap_or(args.speed_um_per_s);
+    if args.horizon == 0 || args.horizon > mm_control::mpc::MAX_HORIZON {
+        bail!(
+            "--horizon must be between 1 and {} steps, not {}",
+            mm_control::mpc::MAX_HORIZON,
+            args.horizon
+        );
+    }
+    let scene_args = SceneArgs {
+        scene: args.sim.clone(),
+        seed: args.seed,
+        config: args.config.clone(),
+    };
+    let (scene, mut config) = load_config(&scene_args)?;
+    let thickness = config.specimen.thickness_um;
+    if thickness <= 0.0 {
+        bail!(
+            "scene {} has no section to cut (specimen.thickness_um = {thickness})",
+            scene.name()
+        );
+    }
+    let depth_um =
+        positive("--depth-um", args.depth_um)?.unwrap_or(DEFAULT_DEPTH_UM.min(DEPTH_SHARE * thickness));
+    if !(args.clearance_um.is_finite() && args.clearance_um >= 0.0) {
+        bail!(
+            "--clearance-um must be zero or a positive number of µm, not {}",
+            args.clearance_um
+        );
+    }
+    if depth_um >= thickness {
+        bail!("--depth-um {depth_um} would put the tip through the {thickness} µm section onto the slide");
+    }
+    let plane_focal_z = thickness + PLANE_ABOVE_SECTION_UM;
+    config.optics.focal_plane_z_um = plane_focal_z;
+    config.manipulator.start_focus_offset_um = 0.0;
+    let view_um = FieldOfView {
+        width_um: config.um_per_px() * f64::from(config.camera.width_px),
+        height_um: config.um_per_px() * f64::from(config.camera.height_px),
+    };
+    let dt_s = 1.0 / config.camera.fps;
+    let (width, height) = (config.camera.width_px, config.camera.height_px);
+    let masks = match &args.masks {
+        Some(path) => {
+            let labels = read_labels(path)?;
+            check_labels_fit(&labels, width, height, path)?;
+            Some(labels.relabelled_sequential())
+        }
+        None => None,
+    };
+    let requested: Option<Vec<u32>> = match args.cells.as_str() {
+        "separated" => None,
+        list => Some(
+            list.split(',')
+                .map(|t| {
+                    t.trim()
+                        .parse::<u32>()
+                        .with_context(|| format!("--cells: {t:?} is not a cell label (or 'separated')"))
+                })
+                .collect::<Result<_>>()?,
+        ),
+    };
+    prepare_dir(&args.out, args.overwrite)?;
+
+    // 1–2. Find the tip and calibrate.
+    let sim = Simulator::new(config, args.seed)?;
+    let um_per_px = sim.um_per_px();
+    let device = sim.manipulator();
+    let limits = device.limits();
+    let detector = detector_by_name("motion-cue", None, "steel", Some(um_per_px))?;
+    let mut focus = sim.focus();
+    let mut rig = Rig {
+        camera: sim.camera(),
+        arm: Guarded::new(device, limits)?,
+        truth: sim.ground_truth(),
+        follower: follower_for(detector, Some(um_per_px))?,
+        frame: Frame::new(1, 1, PixelFormat::Gray8)?,
+        frames: 0,
+        lost: 0,
+        speed_um_per_s: view_um.width_um.min(view_um.height_um) / 2.0,
+        approach_um: APPROACH_UM,
+    };
+    let start = rig.arm.position()?;
+    rig.seek(
+        start,
+        SEEK_SQUARE_SHARE_OF_VIEW * view_um.width_um.min(view_um.height_um),
+    )?;
+    eprintln!("tip found after {} frames; calibrating", rig.frames);
+    let spec = TrajectorySpec {
+        step_um: CALIBRATION_STEP_UM,
+        ..TrajectorySpec::new(Shape::rectangle(), start.xy(), start.z).fitted_to(view_um)
+    };
+    let trajectory = generate(&spec).context("calibration trajectory")?;
+    let visit = rig.visit(&trajectory.targets, SETTLE_FRAMES, AVERAGE_FRAMES)?;
+    let calibration = calibrate(
+        &visit.observations(false),
+        &Method::new(Solver::Affine),
+        PixelScale::new(um_per_px)?,
+    )
+    .context("affine calibration")?;
+    let robot_from_image: Affine2<Um, Px> = calibration.robot_from_image;
+    let plane_z = start.z;
+    eprintln!(
+        "calibrated on {} points ({} lost): residual mean {:.3} µm",
+        visit.points.len(),
+        visit.lost_points,
+        calibration.stats.mean
+    );
+
+    // 3. Segment the first frame at rest, plan.
+    rig.move_to(start)?;
+    for _ in 0..SETTLE_FRAMES {
+        rig.step()?;
+    }
+    let calibration_frames = rig.frames;
+    let labels = match masks {
+        Some(l) => l,
+        None => {
+            // The section is sharp with the focal plane inside it (the calibration plane is
+            // above it): focus mid-section for one frame, segment it, focus back.
+            focus.move_z_to(0.5 * thickness)?;
+            rig.step()?;
+            let section = rig.frame.clone();
+            focus.move_z_to(plane_focal_z)?;
+            for _ in 0..SETTLE_FRAMES {
+                rig.step()?;
+            }
+            segment(&section, &SegmentParams::cells_40x())
+                .context("segmenting the first frame")?
+                .relabelled_sequential()
+        }
+    };
+    let plan_um_per_px = calibration.measured_um_per_px();
+    let params = PlanParams::for_needle(
+        NEEDLE_WIDTH_UM / plan_um_per_px,
+        args.clearance_um / plan_um_per_px,
+        MIN_TURN_RADIUS_UM / plan_um_per_px,
+    );
+    params.validate().context("planning parameters")?;
+    let mut cells = match requested {
+        Some(ids) => ids,
+        None => {
+            // Largest first: small well-separated labels are mostly fragments of a cell.
+            let stats = labels.stats();
+            let mut ids = well_separated_cells(&labels, &params)?;
+            ids.sort_by_key(|id| std::cmp::Reverse(stats.get(id).map_or(0, |s| s.area)));
+            ids
+        }
+    };
+    if cells.is_empty() {
+        bail!(
+            "no well-separated cell in the segmentation ({} labels); nothing to cut",
+            labels.max_label()
+        );
+    }
+    cells.truncate(args.max_cells);
+    // Order the cuts from where the calibrated map puts the tool now.
+    let tip_px = Some(calibration.image_from_robot * start.xy());
+    let the_plan = plan(&labels, &Selection::Cells(cells), &params, tip_px)?;
+    let check = verify_plan(&labels, &the_plan);
+    if !check.passes(&the_plan.params) {
+        bail!("a planned path failed verification (a bug, please report it): {check:?}");
+    }
+    let robot = the_plan.to_robot(&robot_from_image);
+    eprintln!(
+        "planned {} of {} cells ({} refused)",
+        the_plan.cuts.len(),
+        the_plan.selected.len(),
+        the_plan.refused.len()
+    );
+    let truth_labels = rig.truth.labels();
+
+    // 4. Cut.
+    let cut_z = plane_z - (PLANE_ABOVE_SECTION_UM + depth_um);
+    let cut_focal_z = plane_focal_z - (plane_z - cut_z);
+    let trace_path = args.out.join("trace.csv");
+    let mut trace = std::io::BufWriter::new(
+        fs::File::create(&trace_path).with_context(|| format!("cannot create {}", trace_path.display()))?,
+    );
+    writeln!(
+        trace,
+        "time_s,cell,tip_x_px,tip_y_px,tip_x_um,tip_y_um,ref_x_um,ref_y_um,u_x_um_per_s,u_y_um_per_s,true_x_um,true_y_um,error_um"
+    )?;
+    let mut per_cell = Vec::new();
+    let mut abort: Option<Abort> = None;
+    let mut window = vec![Point2::<Um>::zero(); args.horizon];
+    for (cut_px, cut) in the_plan.cuts.iter().zip(&robot.cuts) {
+        let cell = cut.cell;
+        let t0 = rig.frame.info.timestamp;
+        eprintln!("cell {cell}: moving to the start, lowering to {cut_z:.2} µm");
+        rig.move_to(Point3::new(cut.start.x, cut.start.y, plane_z))?;
+        if let Some(reason) = move_z(&mut rig, &mut focus, cut.start, plane_z, cut_z, plane_focal_z)? {
+            rig.arm.send(Command::Stop)?;
+            let _ = move_z(&mut rig, &mut focus, cut.start, cut_z, plane_z, cut_focal_z);
+            abort = Some(Abort { cell, reason });
+            break;
+        }
+        let reference = sample_closed_path(
+            &cut.points,
+            &ReferenceParams {
+                speed_um_per_s: path_speed,
+                accel_um_per_s2: REFERENCE_ACCEL_UM_PER_S2,
+                dt_s,
+                resample_um: 0.25,
+            },
+        )?;
+        let (mut lo, mut hi) = (cut.points[0], cut.points[0]);
+        for p in &cut.points {
+            lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
+            hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
+        }
+        let u_max = U_MAX_OVER_SPEED * path_speed;
+        let mut mpc = Mpc::new(MpcParams {
+            horizon: args.horizon,
+            dt_s,
+            rho: MPC_RHO,
+            x_min: Point2::new(lo.x - WORKSPACE_MARGIN_UM, lo.y - WORKSPACE_MARGIN_UM),
+            x_max: Point2::new(hi.x + WORKSPACE_MARGIN_UM, hi.y + WORKSPACE_MARGIN_UM),
+            u_max_um_per_s: Vector2::new(u_max, u_max),
+        })?;
+        let mut pending = Vector2::<Um>::zero();
+        let (mut errors, mut image_errors) = (Vec::new(), Vec::new());
+        let lap = reference.points.len();
+        let mut failure = None;
+        for k in 0..=lap {
+            let step = rig.step()?;
+            let status = rig.arm.status()?;
+            if let Some(fault) = status.fault {
+                failure = Some(format!("the manipulator reported a fault ({fault:?})"));
+                break;
+            }
+            let update = match step {
+                FollowStep::Tracked(u) if u.state != TrackState::Lost => u,
+                _ => {
+                    failure = Some(format!(
+                        "the tracker lost the tip at frame {}",
+                        rig.frame.info.index
+                    ));
+                    break;
+                }
+            };
+            let tip_px: Point2<Px> = update.measured.unwrap_or(update.filtered);
+            let tip_um: Point2<Um> = robot_from_image * tip_px;
+            let x_next = tip_um + pending * dt_s;
+            reference.window_into(k + 2, &mut window);
+            mpc.set_previous_input(pending);
+            let u = mpc.step(x_next, &window)?.u;
+            let sent = rig.arm.send(Command::Velocity {
+                velocity_um_per_s: Vector3::new(u.x, u.y, 0.0),
+            });
+            if let Err(e) = sent {
+                failure = Some(format!("the velocity command failed: {e}"));
+                break;
+            }
+            pending = u;
+            let truth = rig.truth.last_frame_tip();
+            let (true_um, error) = match truth {
+                Some(t) => {
+                    let p = t.tip_robot_um.xy();
+                    let e = distance_to_closed(p, &cut.points);
+                    errors.push(e);
+                    image_errors.push(um_per_px * distance_to_closed(t.tip_px, &cut_px.points));
+                    (p, e)
+                }
+                None => (Point2::new(f64::NAN, f64::NAN), f64::NAN),
+            };
+            let r = reference.at(k);
+            writeln!(
+                trace,
+                "{:.5},{cell},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4},{:.4}",
+                rig.frame.info.timestamp.as_secs_f64(),
+                tip_px.x,
+                tip_px.y,
+                tip_um.x,
+                tip_um.y,
+                r.x,
+                r.y,
+                u.x,
+                u.y,
+                true_um.x,
+                true_um.y,
+                error
+            )?;
+        }
+        rig.arm.send(Command::Stop)?;
+        for _ in 0..3 {
+            rig.step()?;
+        }
+        let here = rig.arm.position()?.xy();
+        let lift = move_z(&mut rig, &mut focus, here, cut_z, plane_z, cut_focal_z)?;
+        let cuts = rig.truth.cell_cuts();
+        let matched = true_cell(&labels, &truth_labels, cell);
+        let truth_id = matched.map(|m| m.0);
+        let outcome = truth_id
+            .and_then(|id| cuts.iter().find(|c| c.id == id))
+            .map(|c| c.outcome());
+        let seconds = rig.frame.info.timestamp.saturating_since(t0).as_secs_f64();
+        let error_stats = stats_json(&errors);
+        let image_stats = stats_json(&image_errors);
+        eprintln!(
+            "cell {cell} (true cell {truth_id:?}, mask IoU {:.2}): {}; path error mean {:.3} µm (robot frame {:.3} µm); {seconds:.1} s",
+            matched.map_or(f64::NAN, |m| m.1),
+            outcome.map_or("unknown", outcome_name),
+            image_stats["mean"].as_f64().unwrap_or(f64::NAN),
+            error_stats["mean"].as_f64().unwrap_or(f64::NAN)
+        );
+        per_cell.push(json!({
+            "cell": cell,
+            "true_cell": truth_id,
+            "mask_iou": matched.map(|m| m.1),
+            "outcome": outcome.map(outcome_name),
+            "completed": failure.is_none(),
+            "path_length_um": cut.length_um,
+            "reference_steps": lap,
+            "path_error_um": image_stats,
+            "robot_frame_path_error_um": error_stats,
+            "time_s": seconds,
+        }));
+        if let Some(reason) = failure.or(lift) {
+            abort = Some(Abort { cell, reason });
+            break;
+        }
+    }
+    trace
+        .flush()
+        .with_context(|| format!("cannot write {}", trace_path.display()))?;
+    rig.arm.send(Command::Stop)?;
+
+    // 5. Report.
+    let intact = per_cell.iter().filter(|c| c["outcome"] == "intact").count();
+    let attempted = the_plan.cuts.len();
+    let success_rate = if attempted > 0 {
+        intact as f64 / attempted as f64
+    } else {
+        0.0
+    };
+    let all_errors: Vec<f64> = per_cell
+        .iter()
+        .filter_map(|c| c["path_error_um"]["mean"].as_f64())
+        .collect();
+    let report = json!({
+        "source": format!("simulator scene {} seed {}", scene.name(), args.seed),
+        "um_per_px_nominal": um_per_px,
+        "calibration": {
+            "method": calibration.method,
+            "points": visit.points.len(),
+            "points_lost": visit.lost_points,
+            "residual_um": stats_json(&calibration.errors_um),
+            "frames": calibration_frames,
+        },
+        "segmentation": if args.masks.is_some() { "--masks" } else { "built-in (cells_40x)" },
+        "labels": labels.max_label(),
+        "selected": the_plan.selected,
+        "refused": the_plan.refused.iter().map(|r| json!({"cell": r.cell, "reason": r.reason.to_string()})).collect::<Vec<_>>(),
+        "cut_depth_um_below_plane": plane_z - cut_z,
+        "speed_um_per_s": path_speed,
+        "horizon": args.horizon,
+        "cells": per_cell,
+        "intact": intact,
+        "attempted": attempted,
+        "success_rate": success_rate,
+        "mean_of_path_error_means_um": if all_errors.is_empty() { None } else { Some(all_errors.iter().sum::<f64>() / all_errors.len() as f64) },
+        "aborted": abort.as_ref().map(|a| json!({"cell": a.cell, "reason": a.reason})),
+        "frames": rig.frames,
+        "frames_lost": rig.lost,
+        "notes": "outcome: simulator ground truth (intact = freed and undamaged) of the true cell covering most of the segmented cell; path_error_um: true tip (robot frame, mid-exposure) to the planned robot-frame polyline over the following frames; image_path_error_um: true tip in the image to the planned pixel polyline times the nominal pixel size (includes calibration error); time_s: simulated time from leaving for the cut to the end of the lift",
+    });
+    let report_path = args.out.join("report.json");
+    fs::write(&report_path, serde_json::to_string_pretty(&report)?)
+        .with_context(|| format!("cannot write {}", report_path.display()))?;
+    eprintln!(
+        "{intact} of {attempted} cells intact; wrote report.json, trace.csv to {}",
+        args.out.display()
+    );
+    if let Some(a) = abort {
+        bail!(
+            "the run ended early at cell {} (motion stopped, tool lifted; report.json written): {}",
+            a.cell,
+            a.reason
+        );
+    }
+    Ok(())
+}
