@@ -126,8 +126,11 @@ impl TipFollower {
                 self.disagreements = if disagrees { self.disagreements + 1 } else { 0 };
                 if self.disagreements >= RESTART_AFTER {
                     self.disagreements = 0;
-                    self.restarts += 1;
-                    *tracker = start(view, time, at, self.params, frame.info.index)?;
+                    // A template that cannot be cut there (flat darkening) keeps the old one.
+                    if let Ok(restarted) = Tracker::start(view, time, at, self.params) {
+                        *tracker = restarted;
+                        self.restarts += 1;
+                    }
                 }
             }
         }
