@@ -377,7 +377,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
             best = Some((validation.mean, calibration, method));
         }
     }
-    let Some((_, chosen, chosen_method)) = best else {
+    let Some((chosen_mean_um, chosen, chosen_method)) = best else {
         bail!("no calibration method succeeded; see the reasons in the report");
     };
 
@@ -420,19 +420,10 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         calibration_visit.points.len(),
         calibration_visit.lost_points,
         chosen.method,
-        chosen_mean(&report),
+        chosen_mean_um,
         args.out.display()
     );
     Ok(())
-}
-
-fn chosen_mean(report: &serde_json::Value) -> f64 {
-    let chosen = report["chosen_method"].as_str().unwrap_or_default();
-    report["methods"]
-        .as_array()
-        .and_then(|m| m.iter().find(|r| r["method"] == chosen))
-        .and_then(|r| r["validation_um"]["mean"].as_f64())
-        .unwrap_or(f64::NAN)
 }
 
 /// `table.md` (the paper's Table II layout: one row per method) and `boxplot.svg` (Fig. 9: the

@@ -18,9 +18,9 @@ use mm_control::{
     choose_plane, BracketFitParams, BracketFitSearch, CurveShape, DftsLoop, DftsParams, DftsSearch,
     FocusOutcome, FocusSearch, FocusStep, MotionCost, ToolOptics,
 };
-use mm_core::{Frame, PixelFormat, Point2, Point3, Px, Vector2, Vector3};
+use mm_core::{Frame, ImageView, PixelFormat, Point2, Point3, Px, Vector2, Vector3};
 use mm_rig::{Camera, Guarded, Manipulator};
-use mm_sim::{SimCamera, SimConfig, SimManipulator, Simulator};
+use mm_sim::{SimCamera, SimManipulator, Simulator};
 use mm_vision::focus::{FocusMeasure, FocusMeasureKind};
 use mm_vision::geometric::GeometricDetector;
 use mm_vision::motion_cue::{MotionCueConfig, MotionCueDetector};
@@ -50,13 +50,6 @@ const DFTS_TOL: f64 = 3.0;
 const DFTS_MAX_ITERATIONS: u32 = 60;
 /// Frames allowed for one move.
 const MAX_MOVE_FRAMES: u32 = 20_000;
-
-/// Depth of field from the rig's description (λ/NA² + pixel pitch/(M·NA)), not ground truth.
-fn depth_of_field_um(c: &SimConfig) -> f64 {
-    let na = c.optics.numerical_aperture;
-    c.optics.wavelength_um / (na * na)
-        + c.camera.pixel_pitch_um / (c.optics.magnification * c.optics.camera_adapter * na)
-}
 
 fn optics_for(tool: &str) -> Result<ToolOptics> {
     match tool {
@@ -108,10 +101,9 @@ impl Rig {
     /// The motion cue during a sideways square: the tip and the direction towards it.
     fn motion_cue(&mut self, leg_um: f64, um_per_px: f64) -> Result<Option<(Point2<Px>, Vector2<Px>)>> {
         let mut detector = MotionCueDetector::new(MotionCueConfig::for_pixel_size(um_per_px)?)?;
-        let mut luma = Frame::new(1, 1, PixelFormat::Gray8)?;
+        let mut luma = Vec::new();
         self.grab()?;
-        to_grey(&self.frame, &mut luma)?;
-        detector.push_frame(&luma)?;
+        detector.push(&grey_view(&self.frame, &mut luma)?, self.frame.info.timestamp)?;
         let speed = leg_um / CUE_SECONDS_PER_LEG;
         let mut found = None;
         'legs: for (x, y) in [(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)] {
@@ -119,8 +111,7 @@ impl Rig {
                 .move_by(Vector3::new(x * leg_um, y * leg_um, 0.0), speed)?;
             for _ in 0..MAX_MOVE_FRAMES {
                 self.grab()?;
-                to_grey(&self.frame, &mut luma)?;
-                let report = detector.push_frame(&luma)?;
+                let report = detector.push(&grey_view(&self.frame, &mut luma)?, self.frame.info.timestamp)?;
                 if let (Some(d), Some(dir)) = (report.consensus, detector.diagnostics().tip_direction) {
                     found = Some((d.position, dir));
                     break 'legs;
@@ -136,13 +127,10 @@ impl Rig {
     }
 }
 
-/// 8-bit grey copy of `frame` (colour frames as luma).
-fn to_grey(frame: &Frame, out: &mut Frame) -> Result<()> {
-    let mut luma = Vec::new();
-    frame.luma8_into(&mut luma);
-    *out = Frame::from_pixels(frame.width(), frame.height(), mm_core::Pixels::Gray8(luma))?;
-    out.info = frame.info;
-    Ok(())
+/// `frame` as 8-bit grey (colour as luma) in the reused buffer `luma`.
+fn grey_view<'a>(frame: &Frame, luma: &'a mut Vec<u8>) -> Result<ImageView<'a, u8>> {
+    frame.luma8_into(luma);
+    Ok(ImageView::from_slice(luma, frame.width(), frame.height(), 1)?)
 }
 
 /// The ROI's top-left corner for a tip and the direction towards it.
@@ -193,7 +181,7 @@ fn run_sim(args: &FocusArgs, scene: &str, optics: ToolOptics) -> Result<()> {
     };
     let (scene, mut config) = load_config(&scene_args)?;
     config.manipulator.start_focus_offset_um = args.start_offset_um;
-    let dof_um = depth_of_field_um(&config);
+    let dof_um = config.depth_of_field_um();
     let view_um = config.um_per_px() * f64::from(config.camera.width_px.min(config.camera.height_px));
     let Some(out) = &args.out else {
         bail!("--sim needs --out DIR for the report");
@@ -260,10 +248,9 @@ fn run_sim(args: &FocusArgs, scene: &str, optics: ToolOptics) -> Result<()> {
         other => bail!("--strategy {other:?} is not a search; choose bracket or dfts"),
     };
     let mut measure = measure_by_name(&args.measure)?;
-    let mut grey = Frame::new(1, 1, PixelFormat::Gray8)?;
+    let mut luma = Vec::new();
     let outcome: FocusOutcome = loop {
-        to_grey(&rig.frame, &mut grey)?;
-        let roi = grey.gray8()?.sub(x0, y0, ROI_SIDE_PX, ROI_SIDE_PX)?;
+        let roi = grey_view(&rig.frame, &mut luma)?.sub(x0, y0, ROI_SIDE_PX, ROI_SIDE_PX)?;
         match search.tell(measure.score(roi)?)? {
             FocusStep::MoveTo { z_um } => {
                 let here = rig.arm.position()?;
@@ -389,7 +376,7 @@ fn run_stack(args: &FocusArgs, dir: &Path, optics: ToolOptics) -> Result<()> {
         .round()
         .clamp(0.0, f64::from(first.height() - side)) as u32;
     let mut measure = measure_by_name(&args.measure)?;
-    let mut grey = Frame::new(1, 1, PixelFormat::Gray8)?;
+    let mut luma = Vec::new();
     let mut scores = Vec::with_capacity(planes.len());
     for path in &planes {
         let frame = read_frame(path)?;
@@ -403,8 +390,7 @@ fn run_stack(args: &FocusArgs, dir: &Path, optics: ToolOptics) -> Result<()> {
                 path.display()
             );
         }
-        to_grey(&frame, &mut grey)?;
-        scores.push(measure.score(grey.gray8()?.sub(x0, y0, side, side)?)?);
+        scores.push(measure.score(grey_view(&frame, &mut luma)?.sub(x0, y0, side, side)?)?);
     }
     let choice = choose_plane(&scores, optics)?;
     let shape = match choice.shape {

@@ -74,14 +74,6 @@ const ROI_AHEAD_SIDES: f64 = 0.25;
 /// Search range either side of the start, in depths of field.
 const RANGE_DOF: f64 = 12.0;
 
-/// Depth of field of the rig's objective from its specification (λ/NA² + e/(M·NA)), as a
-/// user would compute it: the rig's description, not ground truth.
-fn depth_of_field_um(c: &SimConfig) -> f64 {
-    let na = c.optics.numerical_aperture;
-    c.optics.wavelength_um / (na * na)
-        + c.camera.pixel_pitch_um / (c.optics.magnification * c.optics.camera_adapter * na)
-}
-
 struct Rig {
     sim: Simulator,
     camera: SimCamera,
@@ -97,7 +89,7 @@ impl Rig {
         config.camera.width_px = 640;
         config.camera.height_px = 512;
         config.manipulator.start_focus_offset_um = offset_um;
-        let dof_um = depth_of_field_um(&config);
+        let dof_um = config.depth_of_field_um();
         let glass = scene == Scene::Pipette;
         let sim = Simulator::new(config, seed).unwrap();
         let camera = sim.camera();

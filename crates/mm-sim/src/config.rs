@@ -706,6 +706,14 @@ impl SimConfig {
         self.camera.pixel_pitch_um / (self.optics.magnification * self.optics.camera_adapter)
     }
 
+    /// Depth of field of the objective from the rig's specification, µm (Shillaber:
+    /// λ/NA² + pixel pitch/(M·adapter·NA)); what a user computes from the microscope's data.
+    pub fn depth_of_field_um(&self) -> f64 {
+        let na = self.optics.numerical_aperture;
+        self.optics.wavelength_um / (na * na)
+            + self.camera.pixel_pitch_um / (self.optics.magnification * self.optics.camera_adapter * na)
+    }
+
     /// Reads a TOML file laid over the scene's defaults.
     pub fn load(scene: Scene, path: &Path) -> Result<SimConfig, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {

@@ -36,7 +36,6 @@ impl Optics {
         let um_per_px = config.um_per_px();
         let na = o.numerical_aperture;
         let half_angle_tan = na / (1.0 - na * na).max(1e-6).sqrt();
-        let total_magnification = o.magnification * o.camera_adapter;
         Self {
             um_per_px,
             diffraction_sigma_um: DIFFRACTION_SIGMA_PER_LAMBDA_OVER_NA * o.wavelength_um / na,
@@ -44,8 +43,7 @@ impl Optics {
             extra_blur_px: o.extra_blur_px,
             phase_blur_per_um: 0.5 * o.condenser_na
                 / (1.0 - o.condenser_na * o.condenser_na).max(1e-6).sqrt(),
-            depth_of_field_um: o.wavelength_um / (na * na)
-                + config.camera.pixel_pitch_um / (total_magnification * na),
+            depth_of_field_um: config.depth_of_field_um(),
         }
     }
 
