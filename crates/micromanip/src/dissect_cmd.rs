@@ -26,17 +26,35 @@
 //! is tilted against the stage by up to the mounting's tilt (≤ 2° by default), so across a
 //! 40 µm path the depth drifts by up to ±0.7 µm from the start's; at 1 µm that lifted the tip
 //! out of the section on part of the path and left 4 of 40 cells not freed over seeds 1–20
-//! (640x512), all four intact at 1.5 µm. Over the same 20 seeds (3 cells at most each, 40
-//! cut): 1 µm gave 28 intact (70 %), 7 damaged, 5 not freed, 1 run stopped on a lost tip;
-//! 1.5 µm gave 29 intact (72.5 %), 10 damaged, 1 not freed, 3 runs stopped on a lost tip. The focal
-//! plane follows the tip down (and back up), so the tracker sees the tip in focus while it
-//! cuts, as in `mm-vision/tests/tracking_tissue.rs`.
+//! (640x512), all four intact at 1.5 µm. The focal plane follows the tip down (and back up),
+//! so the tracker sees the tip in focus while it cuts, as in `mm-vision/tests/tracking_tissue.rs`.
+//!
+//! ## The slot, fragments, transits
+//! The slot behind the apex reaches into the cell wherever the shank points towards it, which
+//! the clearance alone does not cover. So the shank's direction is measured in the darkening
+//! image at rest after calibration ([`shank_direction`]), and each selected cell is planned
+//! around its mask swept by the slot (`mm_plan::swept_for_slot`), the slot taken at the deepest
+//! point of the path (depth + the mount tilt, ≤ 2°, over the largest cell's extent). Without a
+//! measured direction the clearance grows by the slot on every side. Well-separated labels
+//! under 40 % of the median label are left out (fragments: a cut round one crosses its cell).
+//! Between cuts the tool moves 5 µm above the calibration plane (the tilt could otherwise
+//! dip a long transit into the section); a tip lost on the way is found again by the motion
+//! cue once before the run stops.
+//!
+//! Seeds 1–20 at 640x512, `--max-cells 3` (39 selected, 3 refused by the planner, 36 cut):
+//! 34 intact (94.4 %), 2 damaged, both by segmentation errors (a mask missing a corner of its
+//! cell, seed 6; half a cell split off, IoU 0.48, seed 9), 0 not freed, no run stopped; path
+//! error mean of the per-cell means 0.156 µm, median 0.103, worst 1.15 µm (seed 20); 19.1 s
+//! per cell (median, simulated), at most 23.6 s. Before these changes: 29 of 40 (72.5 %).
 //!
 //! ## Following
 //! Every frame: the tracker's tip (the NCC measurement, else the Kalman estimate), px →
 //! `robot_from_image` → µm; one frame of latency is compensated as the MPC docs describe
 //! (predict `x + Δt·u_pending`, reference window shifted by one period); the MPC's `u` goes out
-//! as `Command::Velocity` (z velocity 0) through `Guarded`. The lap ends when the reference has
+//! as `Command::Velocity` (z velocity 0) through `Guarded`. The tracked tip is checked against
+//! the manipulator's own position (mid-exposure, plus their running offset): a frame where they
+//! differ by more than 1 µm takes the manipulator's position instead, three such frames in a row
+//! restart the tracker there, and 60 stop the run. The lap ends when the reference has
 //! been run once (two periods past its start, so the groove closes). A lost tip or a device
 //! fault stops the tool, lifts it and ends the run with the reason in the report.
 //!
@@ -59,10 +77,11 @@ use mm_calib::{
 };
 use mm_control::{sample_closed_path, Mpc, MpcParams, ReferenceParams};
 use mm_core::{Affine2, Frame, LabelImage, PixelFormat, Point2, Point3, Px, Um, Vector2, Vector3};
-use mm_plan::{plan, verify_plan, well_separated_cells, PlanParams, Selection};
+use mm_plan::{plan, swept_for_slot, verify_plan, well_separated_cells, PlanParams, Selection};
 use mm_rig::{Command, Focus, Guarded, Manipulator};
 use mm_sim::{Outcome, Simulator};
 use mm_vision::segment::{segment, SegmentParams};
+use mm_vision::tool_axis::shank_direction;
 use mm_vision::tracker::TrackState;
 use serde_json::json;
 
@@ -71,7 +90,7 @@ use crate::cli::{DissectArgs, SceneArgs};
 use crate::detect_cmd::detector_by_name;
 use crate::follow::{follower_for, FollowStep};
 use crate::input::{check_labels_fit, read_labels};
-use crate::output::prepare_dir;
+use crate::output::{prepare_dir, write_labels_png, write_png};
 use crate::sim_cmd::{load_config, positive};
 
 /// The calibration plane this far above the section's top, µm (as `calibrate`'s default).
@@ -100,6 +119,33 @@ const REFERENCE_ACCEL_UM_PER_S2: f64 = 200.0;
 const U_MAX_OVER_SPEED: f64 = 3.0;
 /// The MPC's workspace box: the path's bounding box grown by this, µm.
 const WORKSPACE_MARGIN_UM: f64 = 20.0;
+
+/// Below the section: the slot behind the apex (module docs); the shank is looked for between
+/// these distances from the tip, µm, and must stand out by this many grey levels of darkening.
+const SHANK_FROM_UM: f64 = 1.0;
+const SHANK_TO_UM: f64 = 6.0;
+const SHANK_MIN_CONTRAST: f64 = 10.0;
+/// The tracked tip and the manipulator's own position (with their running offset) may
+/// disagree by this much before the frame is taken from the manipulator instead, µm: 3x the
+/// usual spread (backlash, vibration, tracking noise).
+const ODOMETRY_GATE_UM: f64 = 1.0;
+/// Gated frames in a row before the tracker restarts where the manipulator says the tip is.
+const GATED_FRAMES_BEFORE_RESTART: u32 = 3;
+/// Gated frames in a row (1 s at 60 fps) before the run stops.
+const GATED_FRAMES_BEFORE_ABORT: u32 = 60;
+/// Weight of each agreeing frame in the running offset.
+const ODOMETRY_BIAS_GAIN: f64 = 0.05;
+
+/// Moves between cuts this far above the calibration plane, µm: a 2° tilt of the robot's xy
+/// plane against the slide over 100 µm of travel is 3.5 µm.
+const TRANSIT_LIFT_UM: f64 = 5.0;
+/// The robot's xy plane may be tilted against the slide by up to this (manipulator mounting),
+/// so the depth along a path drifts from the start's; the slot is planned for the deepest.
+const MAX_MOUNT_TILT_DEG: f64 = 2.0;
+/// Well-separated labels smaller than this share of the median label are left out: at 40x
+/// they are mostly fragments of a cell the segmentation split, and a cut round a fragment
+/// crosses the rest of its cell.
+const MIN_AREA_SHARE_OF_MEDIAN: f64 = 0.4;
 
 /// Why the run ended early.
 #[derive(Debug)]
@@ -233,6 +279,8 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         height_um: config.um_per_px() * f64::from(config.camera.height_px),
     };
     let dt_s = 1.0 / config.camera.fps;
+    // The needle holder's angle is part of the rig's description (as the objective is).
+    let elevation_deg = config.needle.elevation_deg;
     let (width, height) = (config.camera.width_px, config.camera.height_px);
     let masks = match &args.masks {
         Some(path) => {
@@ -303,9 +351,24 @@ pub fn run(args: &DissectArgs) -> Result<()> {
 
     // 3. Segment the first frame at rest, plan.
     rig.move_to(start)?;
+    let mut tip_at_rest = None;
     for _ in 0..SETTLE_FRAMES {
-        rig.step()?;
+        if let FollowStep::Tracked(u) = rig.step()? {
+            tip_at_rest = (u.state != TrackState::Lost).then(|| u.measured.unwrap_or(u.filtered));
+        }
     }
+    // Which way the shank runs from the apex, measured now while the tool is at rest and the
+    // darkening image shows it clearly (see the module docs: the slot lies that way).
+    let shank = match (tip_at_rest, rig.follower.evidence()) {
+        (Some(tip), Some(evidence)) => shank_direction(
+            &evidence,
+            tip,
+            SHANK_FROM_UM / um_per_px,
+            SHANK_TO_UM / um_per_px,
+            SHANK_MIN_CONTRAST,
+        )?,
+        _ => None,
+    };
     let calibration_frames = rig.frames;
     let labels = match masks {
         Some(l) => l,
@@ -324,6 +387,8 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                 .relabelled_sequential()
         }
     };
+    let labels_path = args.out.join("labels.png");
+    write_labels_png(&labels, &labels_path)?;
     let plan_um_per_px = calibration.measured_um_per_px();
     let params = PlanParams::for_needle(
         NEEDLE_WIDTH_UM / plan_um_per_px,
@@ -334,9 +399,25 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     let mut cells = match requested {
         Some(ids) => ids,
         None => {
-            // Largest first: small well-separated labels are mostly fragments of a cell.
+            // Largest first, fragments left out (see MIN_AREA_SHARE_OF_MEDIAN).
             let stats = labels.stats();
+            let mut areas: Vec<usize> = stats.values().map(|s| s.area).collect();
+            areas.sort_unstable();
+            let median_area = areas.get(areas.len() / 2).copied().unwrap_or(0) as f64;
             let mut ids = well_separated_cells(&labels, &params)?;
+            let before = ids.len();
+            ids.retain(|id| {
+                stats
+                    .get(id)
+                    .is_some_and(|s| s.area as f64 >= MIN_AREA_SHARE_OF_MEDIAN * median_area)
+            });
+            if ids.len() < before {
+                eprintln!(
+                    "left out {} well-separated labels under {:.0} % of the median area (fragments)",
+                    before - ids.len(),
+                    100.0 * MIN_AREA_SHARE_OF_MEDIAN
+                );
+            }
             ids.sort_by_key(|id| std::cmp::Reverse(stats.get(id).map_or(0, |s| s.area)));
             ids
         }
@@ -348,10 +429,40 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         );
     }
     cells.truncate(args.max_cells);
+    // The slot at the deepest point of the largest selected cell's path (MAX_MOUNT_TILT_DEG).
+    let stats = labels.stats();
+    let widest_um = cells
+        .iter()
+        .filter_map(|id| stats.get(id))
+        .map(|s| {
+            let (w, h) = (f64::from(s.max_x - s.min_x + 1), f64::from(s.max_y - s.min_y + 1));
+            plan_um_per_px * w.hypot(h)
+        })
+        .fold(0.0, f64::max);
+    let deepest_um = depth_um + MAX_MOUNT_TILT_DEG.to_radians().tan() * (widest_um + 2.0 * args.clearance_um);
+    let slot_um = deepest_um / elevation_deg.to_radians().tan();
+    // Without a measured shank direction the slot could lie anywhere: keep it out all round.
+    let clearance_um = match shank {
+        Some(_) => args.clearance_um,
+        None => {
+            eprintln!(
+                "warning: the shank direction could not be measured; the clearance grows by the \
+                 {slot_um:.2} µm slot on every side"
+            );
+            args.clearance_um + slot_um
+        }
+    };
+    let params = PlanParams::for_needle(
+        NEEDLE_WIDTH_UM / plan_um_per_px,
+        clearance_um / plan_um_per_px,
+        MIN_TURN_RADIUS_UM / plan_um_per_px,
+    );
+    let slot_px = shank.map_or(Vector2::zero(), |s| s.axis * (slot_um / plan_um_per_px));
+    let keep_out = swept_for_slot(&labels, &cells, slot_px);
     // Order the cuts from where the calibrated map puts the tool now.
     let tip_px = Some(calibration.image_from_robot * start.xy());
-    let the_plan = plan(&labels, &Selection::Cells(cells), &params, tip_px)?;
-    let check = verify_plan(&labels, &the_plan);
+    let the_plan = plan(&keep_out, &Selection::Cells(cells), &params, tip_px)?;
+    let check = verify_plan(&keep_out, &the_plan);
     if !check.passes(&the_plan.params) {
         bail!("a planned path failed verification (a bug, please report it): {check:?}");
     }
@@ -373,16 +484,66 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     );
     writeln!(
         trace,
-        "time_s,cell,tip_x_px,tip_y_px,tip_x_um,tip_y_um,ref_x_um,ref_y_um,u_x_um_per_s,u_y_um_per_s,true_x_um,true_y_um,error_um"
+        "time_s,cell,tip_x_px,tip_y_px,tip_x_um,tip_y_um,ref_x_um,ref_y_um,u_x_um_per_s,u_y_um_per_s,true_x_um,true_y_um,error_um,odometry_gap_um"
     )?;
     let mut per_cell = Vec::new();
     let mut abort: Option<Abort> = None;
     let mut window = vec![Point2::<Um>::zero(); args.horizon];
+    // The running offset between the tracked tip and the manipulator's own position: zero
+    // where the calibration was fitted, learnt while they agree, kept from cut to cut.
+    let mut odometry_bias = Vector2::<Um>::zero();
+    let mut recoveries = 0u32;
     for (cut_px, cut) in the_plan.cuts.iter().zip(&robot.cuts) {
         let cell = cut.cell;
         let t0 = rig.frame.info.timestamp;
         eprintln!("cell {cell}: moving to the start, lowering to {cut_z:.2} µm");
-        rig.move_to(Point3::new(cut.start.x, cut.start.y, plane_z))?;
+        // Transit well above the plane: the robot's xy plane is tilted against the slide, so
+        // over tens of µm a move at the plane's height could dip into the section. A tip lost
+        // on the way (out of the section) is found again by the motion cue, once.
+        let transit_z = plane_z + TRANSIT_LIFT_UM;
+        let transit_focal_z = plane_focal_z + TRANSIT_LIFT_UM;
+        let mut lost = None;
+        for attempt in 0..2 {
+            let here = rig.arm.position()?;
+            let focal_here = plane_focal_z + (here.z - plane_z);
+            lost = match move_z(&mut rig, &mut focus, here.xy(), here.z, transit_z, focal_here)? {
+                Some(reason) => Some(reason),
+                None => {
+                    rig.move_to(Point3::new(cut.start.x, cut.start.y, transit_z))?;
+                    move_z(
+                        &mut rig,
+                        &mut focus,
+                        cut.start,
+                        transit_z,
+                        plane_z,
+                        transit_focal_z,
+                    )?
+                }
+            };
+            let Some(reason) = &lost else { break };
+            rig.arm.send(Command::Stop)?;
+            if attempt == 1 {
+                break;
+            }
+            eprintln!("cell {cell}: {reason}; lifting and finding the tip again");
+            let here = rig.arm.position()?;
+            let focal_here = plane_focal_z + (here.z - plane_z);
+            if here.z < transit_z {
+                // The tracker is lost: the lift is blind, at the focus drive's pace.
+                let _ = move_z(&mut rig, &mut focus, here.xy(), here.z, transit_z, focal_here);
+            }
+            rig.follower.reset();
+            let above = Point3::new(here.x, here.y, transit_z.max(here.z));
+            rig.seek(
+                above,
+                SEEK_SQUARE_SHARE_OF_VIEW * view_um.width_um.min(view_um.height_um),
+            )?;
+            recoveries += 1;
+        }
+        if let Some(reason) = lost {
+            abort = Some(Abort { cell, reason });
+            break;
+        }
         if let Some(reason) = move_z(&mut rig, &mut focus, cut.start, plane_z, cut_z, plane_focal_z)? {
             rig.arm.send(Command::Stop)?;
             let _ = move_z(&mut rig, &mut focus, cut.start, cut_z, plane_z, cut_focal_z);
@@ -413,6 +574,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             u_max_um_per_s: Vector2::new(u_max, u_max),
         })?;
         let mut pending = Vector2::<Um>::zero();
+        let (mut gated_frames, mut gated_in_a_row, mut odometry_restarts) = (0u32, 0u32, 0u32);
         let (mut errors, mut image_errors) = (Vec::new(), Vec::new());
         let lap = reference.points.len();
         let mut failure = None;
@@ -434,11 +596,44 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                 }
             };
             let tip_px: Point2<Px> = update.measured.unwrap_or(update.filtered);
-            let tip_um: Point2<Um> = robot_from_image * tip_px;
+            let tracked_um: Point2<Um> = robot_from_image * tip_px;
+            // The controller's own position at mid-exposure, plus its running offset from the
+            // camera's view of the tip (backlash, calibration): where the tip should be seen.
+            let raw_odometry = rig.arm.position()?.xy() - pending * (0.5 * dt_s);
+            let odometry_um = raw_odometry + odometry_bias;
+            let odometry_gap = tracked_um.distance(&odometry_um);
+            let tip_um = if odometry_gap > ODOMETRY_GATE_UM {
+                gated_frames += 1;
+                gated_in_a_row += 1;
+                if gated_in_a_row > GATED_FRAMES_BEFORE_ABORT {
+                    failure = Some(format!(
+                        "the tracked tip disagreed with the manipulator's position by more than \
+                         {ODOMETRY_GATE_UM} µm for {GATED_FRAMES_BEFORE_ABORT} frames"
+                    ));
+                    break;
+                }
+                if gated_in_a_row % GATED_FRAMES_BEFORE_RESTART == 0 {
+                    let at = calibration.image_from_robot * odometry_um;
+                    if rig.follower.restart_at(at, rig.frame.info.timestamp) {
+                        odometry_restarts += 1;
+                    }
+                }
+                odometry_um
+            } else {
+                gated_in_a_row = 0;
+                odometry_bias += (tracked_um - odometry_um) * ODOMETRY_BIAS_GAIN;
+                tracked_um
+            };
             let x_next = tip_um + pending * dt_s;
             reference.window_into(k + 2, &mut window);
             mpc.set_previous_input(pending);
-            let u = mpc.step(x_next, &window)?.u;
+            let u = match mpc.step(x_next, &window) {
+                Ok(step) => step.u,
+                Err(e) => {
+                    failure = Some(format!("the controller could not continue: {e}"));
+                    break;
+                }
+            };
             let sent = rig.arm.send(Command::Velocity {
                 velocity_um_per_s: Vector3::new(u.x, u.y, 0.0),
             });
@@ -461,7 +656,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             let r = reference.at(k);
             writeln!(
                 trace,
-                "{:.5},{cell},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4},{:.4}",
+                "{:.5},{cell},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4}",
                 rig.frame.info.timestamp.as_secs_f64(),
                 tip_px.x,
                 tip_px.y,
@@ -473,7 +668,8 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                 u.y,
                 true_um.x,
                 true_um.y,
-                error
+                error,
+                odometry_gap
             )?;
         }
         rig.arm.send(Command::Stop)?;
@@ -506,6 +702,8 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             "completed": failure.is_none(),
             "path_length_um": cut.length_um,
             "reference_steps": lap,
+            "odometry_gated_frames": gated_frames,
+            "tracker_restarts_on_odometry": odometry_restarts,
             "path_error_um": image_stats,
             "robot_frame_path_error_um": error_stats,
             "time_s": seconds,
@@ -519,6 +717,25 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         .flush()
         .with_context(|| format!("cannot write {}", trace_path.display()))?;
     rig.arm.send(Command::Stop)?;
+
+    // Evaluation output (simulator ground truth): the grooves cut, and the plan.
+    let coverage = rig.truth.groove_coverage();
+    let grooves = Frame::from_pixels(
+        width,
+        height,
+        mm_core::Pixels::Gray8(
+            coverage
+                .iter()
+                .map(|&c| (255.0 * c.clamp(0.0, 1.0)).round() as u8)
+                .collect(),
+        ),
+    )?;
+    write_png(&grooves, &args.out.join("truth_grooves.png"))?;
+    let truth_labels_image = LabelImage::from_vec(width, height, truth_labels.clone())?;
+    write_labels_png(&truth_labels_image, &args.out.join("truth_labels.png"))?;
+    let plan_path = args.out.join("plan.json");
+    fs::write(&plan_path, serde_json::to_string_pretty(&the_plan)?)
+        .with_context(|| format!("cannot write {}", plan_path.display()))?;
 
     // 5. Report.
     let intact = per_cell.iter().filter(|c| c["outcome"] == "intact").count();
@@ -547,6 +764,13 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         "selected": the_plan.selected,
         "refused": the_plan.refused.iter().map(|r| json!({"cell": r.cell, "reason": r.reason.to_string()})).collect::<Vec<_>>(),
         "cut_depth_um_below_plane": plane_z - cut_z,
+        "slot": json!({
+            "length_um": slot_um,
+            "needle_elevation_deg": elevation_deg,
+            "shank_axis_px": shank.map(|s| [s.axis.x, s.axis.y]),
+            "shank_contrast": shank.map(|s| s.contrast),
+            "clearance_um": clearance_um,
+        }),
         "speed_um_per_s": path_speed,
         "horizon": args.horizon,
         "cells": per_cell,
@@ -557,6 +781,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         "aborted": abort.as_ref().map(|a| json!({"cell": a.cell, "reason": a.reason})),
         "frames": rig.frames,
         "frames_lost": rig.lost,
+        "tip_found_again": recoveries,
         "notes": "outcome: simulator ground truth (intact = freed and undamaged) of the true cell covering most of the segmented cell; path_error_um: true tip (robot frame, mid-exposure) to the planned robot-frame polyline over the following frames; image_path_error_um: true tip in the image to the planned pixel polyline times the nominal pixel size (includes calibration error); time_s: simulated time from leaving for the cut to the end of the lift",
     });
     let report_path = args.out.join("report.json");

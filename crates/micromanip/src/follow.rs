@@ -44,6 +44,8 @@ pub struct TipFollower {
     darkening: Option<Darkening>,
     disagreements: u32,
     restarts: u64,
+    /// Width and height of the latest frame in `luma`.
+    latest_size: Option<(u32, u32)>,
 }
 
 impl std::fmt::Debug for TipFollower {
@@ -71,6 +73,7 @@ impl TipFollower {
             darkening: None,
             disagreements: 0,
             restarts: 0,
+            latest_size: None,
         }
     }
 
@@ -81,7 +84,7 @@ impl TipFollower {
         Ok(self)
     }
 
-    /// Times the tracker was restarted at a disagreeing detection.
+    /// Times the tracker was restarted (at a disagreeing detection or by [`Self::restart_at`]).
     pub fn restarts(&self) -> u64 {
         self.restarts
     }
@@ -89,6 +92,45 @@ impl TipFollower {
     /// The detector's name.
     pub fn detector_name(&self) -> &'static str {
         self.detector.name()
+    }
+
+    /// What the tracker sees of the latest frame: the darkening image when background
+    /// suppression is on (tool bright), else `None`.
+    pub fn evidence(&self) -> Option<ImageView<'_, u8>> {
+        self.darkening.as_ref().map(Darkening::darkening)
+    }
+
+    /// Restarts the tracker at `at` on the latest frame (a template cut there), when another
+    /// sensor says where the tip is; false when no template can be cut there (flat image) or
+    /// nothing has been observed yet, and the running tracker is kept.
+    pub fn restart_at(&mut self, at: Point2<Px>, time: Timestamp) -> bool {
+        let Some(tracker) = self.tracker.as_mut() else {
+            return false;
+        };
+        let view = match self.darkening.as_ref() {
+            Some(d) => d.darkening(),
+            None => match self.latest_size {
+                Some((w, h)) => match ImageView::from_slice(&self.luma, w, h, 1) {
+                    Ok(v) => v,
+                    Err(_) => return false,
+                },
+                None => return false,
+            },
+        };
+        match Tracker::start(view, time, at, self.params) {
+            Ok(restarted) => {
+                *tracker = restarted;
+                self.restarts += 1;
+                true
+            }
+            Err(_) => false,
+        }
+    }
+
+    /// Drops the tracker: the detector seeds a new one (after the tip was lost).
+    pub fn reset(&mut self) {
+        self.tracker = None;
+        self.disagreements = 0;
     }
 
     /// Whether the tracker has started.
@@ -100,6 +142,7 @@ impl TipFollower {
     pub fn observe(&mut self, frame: &Frame) -> Result<FollowStep> {
         let time = frame.info.timestamp;
         frame.luma8_into(&mut self.luma);
+        self.latest_size = Some((frame.width(), frame.height()));
         let grey = ImageView::from_slice(&self.luma, frame.width(), frame.height(), 1)?;
         let detection = match (&self.tracker, self.anchoring) {
             (None, _) | (Some(_), true) => self.detector.detect(frame)?.map(|d| d.position),

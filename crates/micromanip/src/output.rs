@@ -54,8 +54,8 @@ pub fn write_png(frame: &Frame, path: &Path) -> Result<()> {
         Pixels::Gray8(v) => encoder.write_image(v, w, h, ExtendedColorType::L8),
         Pixels::Rgb8(v) => encoder.write_image(v, w, h, ExtendedColorType::Rgb8),
         Pixels::Gray16(v) => {
-            // PNG stores 16-bit samples big-endian.
-            let bytes: Vec<u8> = v.iter().flat_map(|s| s.to_be_bytes()).collect();
+            // The encoder takes native-endian samples and writes PNG's big-endian itself.
+            let bytes: Vec<u8> = v.iter().flat_map(|s| s.to_ne_bytes()).collect();
             encoder.write_image(&bytes, w, h, ExtendedColorType::L16)
         }
     };
@@ -72,4 +72,22 @@ pub fn write_labels_png(labels: &LabelImage, path: &Path) -> Result<()> {
     let frame = Frame::from_pixels(labels.width(), labels.height(), pixels)
         .with_context(|| format!("label image size: {}", path.display()))?;
     write_png(&frame, path)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::input::read_labels;
+
+    #[test]
+    fn sixteen_bit_labels_survive_a_round_trip() {
+        // The decoder follows the PNG standard (OpenCV reads the same values), so a writer
+        // that swapped the bytes fails here: 0x0102 would come back as 0x0201.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("labels.png");
+        let labels = LabelImage::from_vec(3, 1, vec![0, 0x0102, 300]).unwrap();
+        write_labels_png(&labels, &path).unwrap();
+        assert_eq!(read_labels(&path).unwrap().as_slice(), labels.as_slice());
+    }
 }

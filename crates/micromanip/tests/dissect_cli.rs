@@ -4,13 +4,9 @@
 //! Measured (2026-12-14, 640x512, defaults: 10 µm/s, N = 20, tip 1.5 µm below the section's
 //! top, clearance 1 µm; path error = true tip to the planned path in the image, µm):
 //! - seed 7, one cell (this test): intact, mask IoU 0.94, path error mean ≈ 0.1 µm.
-//! - seeds 1–20, `--max-cells 3` (40 cells: few are well separated in a 130x104 µm view):
-//!   29 intact (72.5 %; target ≥ 95 %), 10 damaged, 1 not freed; path error mean of the
-//!   per-cell means 0.167 µm, median 0.115 µm (target ≤ 0.3 µm), worst 1.61 µm (seed 2: the
-//!   tracker slipped 2–13 µm off the tip for 83 frames without reporting it lost). Damage comes
-//!   from fragments picked as cells (mask IoU 0.03–0.48, 3 cells) and, with good masks, from
-//!   the slot the tilted needle ploughs behind its apex and path excursions; 3 runs stopped
-//!   safely on a lost tip.
+//! - seeds 1–20, `--max-cells 3` (36 cells cut): 34 intact (94.4 %; target ≥ 95 %), 2
+//!   damaged by segmentation errors, none not freed, no run stopped; path error mean of the
+//!   per-cell means 0.156 µm (target ≤ 0.3 µm), worst 1.15 µm. See the `dissect_cmd` docs.
 
 #![allow(clippy::unwrap_used)] // test code: a panic is the failure report
 

@@ -39,6 +39,7 @@
 //! - [`verify_path`], [`verify_plan`], [`Verifier`]: measured clearance, curvature, enclosure,
 //!   self-crossings and view inset; [`PathCheck::failure`] names the first unmet requirement.
 //! - [`well_separated_cells`]: a selection whose cells can each be planned as if alone.
+//! - [`swept_for_slot`]: cells extended so a tilted needle's slot behind its apex stays clear of them.
 //! - [`Plan::assemble`] / [`cut_order`]: order paths from several sources (nearest neighbour,
 //!   then 2-opt and Or-opt); [`Plan::steps`]: move-above / lower / cut / lift steps for a
 //!   controller.
@@ -100,6 +101,7 @@ pub mod planner;
 pub mod refusal;
 pub mod robot;
 mod serde_px;
+pub mod slot;
 pub mod smooth;
 pub mod verify;
 
@@ -111,6 +113,7 @@ pub use path::{CellPath, PathSource};
 pub use planner::{plan, well_separated_cells, Plan, Selection};
 pub use refusal::{Refusal, RefusalReason};
 pub use robot::{RobotCut, RobotPlan, RobotTransit};
+pub use slot::swept_for_slot;
 pub use smooth::ClosedBSpline;
 pub use verify::{
     verify_path, verify_plan, NeighbourClearance, PathCheck, PathSeparation, PlanCheck, Verifier,

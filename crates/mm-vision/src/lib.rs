@@ -17,6 +17,7 @@
 //! - [`kalman::KalmanFilter`]: the 2-D constant-velocity filter (dissection paper eq. 8–10).
 //! - [`background::Darkening`]: leaky-maximum background and darkening image `1 − G/B`, which
 //!   removes a static specimen's texture so the tracker follows the tool (tissue at 40x).
+//! - [`tool_axis::shank_direction`]: which way the tool's shank runs from its tip.
 //! - [`focus::FocusMeasure`]: how sharp a region of interest is — DFTS's histogram variance,
 //!   normalised variance, Tenengrad, Brenner, Laplacian variance ([`focus::FocusMeasureKind`]).
 //! - [`segment::segment`] with [`segment::SegmentParams`] (`cells_40x()`, `nuclei()`): built-in
@@ -69,6 +70,7 @@ pub mod motion_cue;
 pub mod pyramid;
 pub mod segment;
 pub mod subpixel;
+pub mod tool_axis;
 pub mod tracker;
 
 pub use error::VisionError;
