@@ -50,6 +50,75 @@ pub enum Command {
     /// section, plan cuts around well-separated cells and follow each under MPC with the tip
     /// in the section; write report.json (outcome per cell, path error, time) and trace.csv.
     Dissect(DissectArgs),
+    /// The DFTS workflow (Detect-Focus-Track-Servo) on the simulator: motion-cue detection of
+    /// the defocused tip, ROI self-focus, calibration, then template tracking with depth
+    /// compensation while a visual servo drives the tip along the user's path (CSV or SVG);
+    /// writes report.json (per-segment orthogonal errors, as the paper's Fig. 11), report.html
+    /// with plots, trace.csv, commands.csv and overlay.png; stops and lifts on a lost tip or a
+    /// device fault.
+    Dfts(DftsArgs),
+}
+
+/// `micromanip dfts ...`
+#[derive(Debug, Args)]
+pub struct DftsArgs {
+    /// The path to follow: a CSV with a header x_px,y_px (image pixels) or x_um,y_um (µm along
+    /// the image axes from the focused tip), or an SVG with one path, polyline, polygon, line
+    /// or rect (user units = image pixels).
+    #[arg(long)]
+    pub path: PathBuf,
+    /// Simulator scene: dfts (5x clean dish, the paper's rig) or clutter (5x, debris and blur).
+    #[arg(long, default_value = "dfts")]
+    pub sim: String,
+    /// Simulator seed.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Simulator config (TOML over the scene's defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The servo: pservo (the paper's proportional visual servo on the tracked tip) or mpc
+    /// (eq. 14 model-predictive following, as `dissect`).
+    #[arg(long, default_value = "pservo")]
+    pub controller: String,
+    /// Path speed along the segments, µm/s.
+    #[arg(long, default_value_t = 25.0, allow_negative_numbers = true)]
+    pub speed_um_per_s: f64,
+    /// Gain of the proportional servo, 1/s.
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    pub gain_per_s: f64,
+    /// MPC horizon, control periods (camera frames).
+    #[arg(long, default_value_t = 20)]
+    pub horizon: usize,
+    /// The tip starts this far above (+) or below (−) the focal plane, µm (the paper's
+    /// self-focus trial: 375).
+    #[arg(long, default_value_t = 375.0, allow_negative_numbers = true)]
+    pub start_offset_um: f64,
+    /// Self-focus search: bracket (coarse bracket, then a fitted focus curve, tenengrad) or
+    /// dfts (the paper's Table I on the histogram variance; it often stops far from focus, 23
+    /// of 50 trials in mm-control's self_focus_sim.rs, and the template is then cut blurred).
+    #[arg(long, default_value = "bracket")]
+    pub focus: String,
+    /// Depth compensation from the template score while moving: step (the paper's rule),
+    /// dither, or none.
+    #[arg(long, default_value = "step")]
+    pub depth_compensation: String,
+    /// On an early stop, lift the tool this far, µm.
+    #[arg(long, default_value_t = 100.0, allow_negative_numbers = true)]
+    pub lift_um: f64,
+    /// Simulator fault injection, to exercise the safety stop: KIND@FRAME latches a
+    /// manipulator fault (timeout, disconnected, limit-switch, other) at that servo frame.
+    #[arg(long)]
+    pub sim_fault: Option<String>,
+    /// Simulator disturbance, to exercise the lost-tip stop: DZ@FRAME moves the focal plane by
+    /// DZ µm at that servo frame (a bumped focus knob).
+    #[arg(long, allow_negative_numbers = true)]
+    pub sim_defocus_um: Option<String>,
+    /// Output folder (must not exist, or be empty, unless --overwrite).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write into a non-empty folder.
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
 /// `micromanip dissect ...`

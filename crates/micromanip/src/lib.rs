@@ -17,6 +17,8 @@
 //! - [`segment_cmd`]: `micromanip segment` and `score-masks`.
 //! - [`plan_cmd`]: `micromanip plan`, cutting paths for selected cells.
 //! - [`dissect_cmd`]: `micromanip dissect`, calibrate, segment, plan and cut on the simulator.
+//! - [`dfts_cmd`]: `micromanip dfts`, detect, focus, track and servo along a user's path.
+//! - [`html_report`]: a small self-contained HTML report (tables, inline SVG, images).
 
 pub mod bench_cmd;
 pub mod bench_control;
@@ -24,9 +26,11 @@ pub mod bench_vision;
 pub mod calibrate_cmd;
 pub mod cli;
 pub mod detect_cmd;
+pub mod dfts_cmd;
 pub mod dissect_cmd;
 pub mod focus_cmd;
 pub mod follow;
+pub mod html_report;
 pub mod input;
 pub mod metrics;
 pub mod output;
@@ -65,6 +69,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::ScoreMasks(args) => segment_cmd::run_score(&args),
         cli::Command::Plan(args) => plan_cmd::run(&args),
         cli::Command::Dissect(args) => dissect_cmd::run(&args),
+        cli::Command::Dfts(args) => dfts_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

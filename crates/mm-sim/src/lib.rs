@@ -24,6 +24,8 @@
 //!   [`Simulator::focus`] hand out devices; [`Simulator::ground_truth`] the evaluation API.
 //! - [`Simulator::save_state`] / [`Simulator::restore`]: continue a run later, identically.
 //! - [`motions::MotionScript`]: scripted motions for recordings.
+//! - [`embryo::EmbryoScene`]: zebrafish embryo microinjection frames at a pipette displacement,
+//!   with the true membrane contour and dimple angle ([`embryo::measure_alpha_deg`]).
 //!
 //! ## Conventions
 //! Image frame in pixels (x right, y down, origin at the top-left pixel's centre); robot frame
@@ -57,6 +59,7 @@
 pub mod bayer;
 pub mod config;
 pub mod cutting;
+pub mod embryo;
 pub mod eval;
 pub mod motion;
 pub mod motions;
