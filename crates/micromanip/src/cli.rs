@@ -153,6 +153,15 @@ pub struct DissectArgs {
     /// Clearance kept between the groove and the cell, µm (as `plan`).
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub clearance_um: f64,
+    /// Simulator fault injection, to exercise the safety stop: KIND@FRAME latches a
+    /// manipulator fault (timeout, disconnected, limit-switch, other) at that cutting frame
+    /// (counted over all cuts, from 0).
+    #[arg(long)]
+    pub sim_fault: Option<String>,
+    /// Simulator disturbance, to exercise the lost-tip stop: DZ@FRAME moves the focal plane by
+    /// DZ µm at that cutting frame.
+    #[arg(long, allow_negative_numbers = true)]
+    pub sim_defocus_um: Option<String>,
     /// Cutting depth: the tip this far below the section's top, µm (default 1.5: the slot
     /// the tilted needle ploughs behind its apex grows with depth and damages the cell).
     #[arg(long, allow_negative_numbers = true)]

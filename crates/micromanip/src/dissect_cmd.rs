@@ -12,7 +12,8 @@
 //!    radius 2 µm); the plan goes to robot µm through the fitted map.
 //! 4. Per cut: move above its start at the calibration plane, lower to the cutting depth, follow
 //!    the path under MPC (eq. 14) at one command per camera frame, then lift.
-//! 5. `report.json` (per cell: outcome from the simulator's ground truth, path error, time) and
+//! 5. `report.json` (per cell: outcome from the simulator's ground truth, path error, time),
+//!    `report.html` (overlay of paths and grooves, path error plot; `dissect_report`) and
 //!    `trace.csv` (per following frame).
 //!
 //! ## Cutting depth
@@ -88,7 +89,9 @@ use serde_json::json;
 use crate::calibrate_cmd::{Rig, SEEK_SQUARE_SHARE_OF_VIEW};
 use crate::cli::{DissectArgs, SceneArgs};
 use crate::detect_cmd::detector_by_name;
+use crate::dissect_report::{self, ErrorTrace};
 use crate::follow::{follower_for, FollowStep};
+use crate::inject::{parse_defocus, parse_fault};
 use crate::input::{check_labels_fit, read_labels};
 use crate::output::{prepare_dir, write_labels_png, write_png};
 use crate::sim_cmd::{load_config, positive};
@@ -147,11 +150,31 @@ const MAX_MOUNT_TILT_DEG: f64 = 2.0;
 /// crosses the rest of its cell.
 const MIN_AREA_SHARE_OF_MEDIAN: f64 = 0.4;
 
+/// Evaluates a fallible step of the cuts; an error ends them with its reason (the tool is
+/// stopped and the report written after the loop).
+macro_rules! or_abort {
+    ($e:expr, $cell:expr, $abort:ident, $label:lifetime) => {
+        match $e {
+            Ok(v) => v,
+            Err(e) => {
+                $abort = Some(Abort {
+                    cell: $cell,
+                    reason: format!("{e:#}"),
+                    lifted: false,
+                });
+                break $label;
+            }
+        }
+    };
+}
+
 /// Why the run ended early.
 #[derive(Debug)]
 struct Abort {
     cell: u32,
     reason: String,
+    /// Whether the tool was lifted out of the section afterwards.
+    lifted: bool,
 }
 
 /// Distance from `p` to the closed polyline `path`.
@@ -302,6 +325,16 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                 .collect::<Result<_>>()?,
         ),
     };
+    let fault = args
+        .sim_fault
+        .as_deref()
+        .map(|v| parse_fault("--sim-fault", v))
+        .transpose()?;
+    let defocus = args
+        .sim_defocus_um
+        .as_deref()
+        .map(|v| parse_defocus("--sim-defocus-um", v))
+        .transpose()?;
     prepare_dir(&args.out, args.overwrite)?;
 
     // 1–2. Find the tip and calibrate.
@@ -370,22 +403,20 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         _ => None,
     };
     let calibration_frames = rig.frames;
+    // The section is sharp with the focal plane inside it (the calibration plane is above
+    // it): focus mid-section for one frame (to segment it, and for the report), focus back.
+    focus.move_z_to(0.5 * thickness)?;
+    rig.step()?;
+    let section = rig.frame.clone();
+    focus.move_z_to(plane_focal_z)?;
+    for _ in 0..SETTLE_FRAMES {
+        rig.step()?;
+    }
     let labels = match masks {
         Some(l) => l,
-        None => {
-            // The section is sharp with the focal plane inside it (the calibration plane is
-            // above it): focus mid-section for one frame, segment it, focus back.
-            focus.move_z_to(0.5 * thickness)?;
-            rig.step()?;
-            let section = rig.frame.clone();
-            focus.move_z_to(plane_focal_z)?;
-            for _ in 0..SETTLE_FRAMES {
-                rig.step()?;
-            }
-            segment(&section, &SegmentParams::cells_40x())
-                .context("segmenting the first frame")?
-                .relabelled_sequential()
-        }
+        None => segment(&section, &SegmentParams::cells_40x())
+            .context("segmenting the first frame")?
+            .relabelled_sequential(),
     };
     let labels_path = args.out.join("labels.png");
     write_labels_png(&labels, &labels_path)?;
@@ -484,16 +515,18 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     );
     writeln!(
         trace,
-        "time_s,cell,tip_x_px,tip_y_px,tip_x_um,tip_y_um,ref_x_um,ref_y_um,u_x_um_per_s,u_y_um_per_s,true_x_um,true_y_um,error_um,odometry_gap_um"
+        "time_s,frame,cell,tip_x_px,tip_y_px,tip_x_um,tip_y_um,ref_x_um,ref_y_um,u_x_um_per_s,u_y_um_per_s,true_x_um,true_y_um,error_um,odometry_gap_um"
     )?;
     let mut per_cell = Vec::new();
+    let mut traces = Vec::new();
     let mut abort: Option<Abort> = None;
     let mut window = vec![Point2::<Um>::zero(); args.horizon];
     // The running offset between the tracked tip and the manipulator's own position: zero
     // where the calibration was fitted, learnt while they agree, kept from cut to cut.
     let mut odometry_bias = Vector2::<Um>::zero();
     let mut recoveries = 0u32;
-    for (cut_px, cut) in the_plan.cuts.iter().zip(&robot.cuts) {
+    let mut cutting_frames = 0usize;
+    'cuts: for (cut_px, cut) in the_plan.cuts.iter().zip(&robot.cuts) {
         let cell = cut.cell;
         let t0 = rig.frame.info.timestamp;
         eprintln!("cell {cell}: moving to the start, lowering to {cut_z:.2} µm");
@@ -504,29 +537,28 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         let transit_focal_z = plane_focal_z + TRANSIT_LIFT_UM;
         let mut lost = None;
         for attempt in 0..2 {
-            let here = rig.arm.position()?;
+            let here = or_abort!(rig.arm.position(), cell, abort, 'cuts);
             let focal_here = plane_focal_z + (here.z - plane_z);
-            lost = match move_z(&mut rig, &mut focus, here.xy(), here.z, transit_z, focal_here)? {
+            lost = match or_abort!(move_z(&mut rig, &mut focus, here.xy(), here.z, transit_z, focal_here), cell, abort, 'cuts)
+            {
                 Some(reason) => Some(reason),
                 None => {
-                    rig.move_to(Point3::new(cut.start.x, cut.start.y, transit_z))?;
-                    move_z(
-                        &mut rig,
-                        &mut focus,
-                        cut.start,
-                        transit_z,
-                        plane_z,
-                        transit_focal_z,
-                    )?
+                    or_abort!(rig.move_to(Point3::new(cut.start.x, cut.start.y, transit_z)), cell, abort, 'cuts);
+                    or_abort!(
+                        move_z(&mut rig, &mut focus, cut.start, transit_z, plane_z, transit_focal_z),
+                        cell,
+                        abort,
+                        'cuts
+                    )
                 }
             };
             let Some(reason) = &lost else { break };
-            rig.arm.send(Command::Stop)?;
+            or_abort!(rig.arm.send(Command::Stop), cell, abort, 'cuts);
             if attempt == 1 {
                 break;
             }
             eprintln!("cell {cell}: {reason}; lifting and finding the tip again");
-            let here = rig.arm.position()?;
+            let here = or_abort!(rig.arm.position(), cell, abort, 'cuts);
             let focal_here = plane_focal_z + (here.z - plane_z);
             if here.z < transit_z {
                 // The tracker is lost: the lift is blind, at the focus drive's pace.
@@ -534,20 +566,30 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             }
             rig.follower.reset();
             let above = Point3::new(here.x, here.y, transit_z.max(here.z));
-            rig.seek(
-                above,
-                SEEK_SQUARE_SHARE_OF_VIEW * view_um.width_um.min(view_um.height_um),
-            )?;
+            or_abort!(
+                rig.seek(above, SEEK_SQUARE_SHARE_OF_VIEW * view_um.width_um.min(view_um.height_um)),
+                cell,
+                abort,
+                'cuts
+            );
             recoveries += 1;
         }
         if let Some(reason) = lost {
-            abort = Some(Abort { cell, reason });
+            // Lost in transit or on the way down to the plane: above the section.
+            abort = Some(Abort {
+                cell,
+                reason,
+                lifted: true,
+            });
             break;
         }
-        if let Some(reason) = move_z(&mut rig, &mut focus, cut.start, plane_z, cut_z, plane_focal_z)? {
-            rig.arm.send(Command::Stop)?;
-            let _ = move_z(&mut rig, &mut focus, cut.start, cut_z, plane_z, cut_focal_z);
-            abort = Some(Abort { cell, reason });
+        if let Some(reason) = or_abort!(move_z(&mut rig, &mut focus, cut.start, plane_z, cut_z, plane_focal_z), cell, abort, 'cuts)
+        {
+            let stopped = rig.arm.send(Command::Stop).is_ok();
+            // The tracker is lost: the lift is blind, and it is done if the moves were.
+            let lifted =
+                stopped && move_z(&mut rig, &mut focus, cut.start, cut_z, plane_z, cut_focal_z).is_ok();
+            abort = Some(Abort { cell, reason, lifted });
             break;
         }
         let reference = sample_closed_path(
@@ -576,11 +618,35 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         let mut pending = Vector2::<Um>::zero();
         let (mut gated_frames, mut gated_in_a_row, mut odometry_restarts) = (0u32, 0u32, 0u32);
         let (mut errors, mut image_errors) = (Vec::new(), Vec::new());
+        let mut error_trace = ErrorTrace {
+            cell,
+            points: Vec::new(),
+        };
         let lap = reference.points.len();
         let mut failure = None;
         for k in 0..=lap {
-            let step = rig.step()?;
-            let status = rig.arm.status()?;
+            if let Some((kind, _)) = fault.filter(|&(_, at)| at == cutting_frames) {
+                rig.truth.inject_manipulator_fault(kind);
+            }
+            if let Some((dz, _)) = defocus.filter(|&(_, at)| at == cutting_frames) {
+                let z = focus.z_um()?;
+                focus.move_z_to(z + dz)?;
+            }
+            cutting_frames += 1;
+            let step = match rig.step() {
+                Ok(step) => step,
+                Err(e) => {
+                    failure = Some(format!("the camera or tracker failed: {e:#}"));
+                    break;
+                }
+            };
+            let status = match rig.arm.status() {
+                Ok(status) => status,
+                Err(e) => {
+                    failure = Some(format!("the manipulator does not answer: {e}"));
+                    break;
+                }
+            };
             if let Some(fault) = status.fault {
                 failure = Some(format!("the manipulator reported a fault ({fault:?})"));
                 break;
@@ -599,7 +665,14 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             let tracked_um: Point2<Um> = robot_from_image * tip_px;
             // The controller's own position at mid-exposure, plus its running offset from the
             // camera's view of the tip (backlash, calibration): where the tip should be seen.
-            let raw_odometry = rig.arm.position()?.xy() - pending * (0.5 * dt_s);
+            let reported = match rig.arm.position() {
+                Ok(p) => p.xy(),
+                Err(e) => {
+                    failure = Some(format!("the manipulator does not answer: {e}"));
+                    break;
+                }
+            };
+            let raw_odometry = reported - pending * (0.5 * dt_s);
             let odometry_um = raw_odometry + odometry_bias;
             let odometry_gap = tracked_um.distance(&odometry_um);
             let tip_um = if odometry_gap > ODOMETRY_GATE_UM {
@@ -648,7 +721,9 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                     let p = t.tip_robot_um.xy();
                     let e = distance_to_closed(p, &cut.points);
                     errors.push(e);
-                    image_errors.push(um_per_px * distance_to_closed(t.tip_px, &cut_px.points));
+                    let image_error = um_per_px * distance_to_closed(t.tip_px, &cut_px.points);
+                    image_errors.push(image_error);
+                    error_trace.points.push((k as f64 * dt_s, image_error));
                     (p, e)
                 }
                 None => (Point2::new(f64::NAN, f64::NAN), f64::NAN),
@@ -656,8 +731,9 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             let r = reference.at(k);
             writeln!(
                 trace,
-                "{:.5},{cell},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4}",
+                "{:.5},{},{cell},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4}",
                 rig.frame.info.timestamp.as_secs_f64(),
+                rig.frame.info.index,
                 tip_px.x,
                 tip_px.y,
                 tip_um.x,
@@ -672,12 +748,21 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                 odometry_gap
             )?;
         }
-        rig.arm.send(Command::Stop)?;
+        // Stop and lift, whatever went wrong; a lift that fails is the reason the run ends.
+        let stopped = rig.arm.send(Command::Stop);
         for _ in 0..3 {
-            rig.step()?;
+            let _ = rig.step();
         }
-        let here = rig.arm.position()?.xy();
-        let lift = move_z(&mut rig, &mut focus, here, cut_z, plane_z, cut_focal_z)?;
+        let lift = match (stopped, rig.arm.position()) {
+            (Ok(()), Ok(here)) => {
+                match move_z(&mut rig, &mut focus, here.xy(), cut_z, plane_z, cut_focal_z) {
+                    Ok(lost) => lost,
+                    Err(e) => Some(format!("the tool could not be lifted: {e:#}")),
+                }
+            }
+            (Err(e), _) | (_, Err(e)) => Some(format!("the tool could not be stopped and lifted: {e}")),
+        };
+        let lifted = !lift.as_ref().is_some_and(|r| r.starts_with("the tool could not"));
         let cuts = rig.truth.cell_cuts();
         let matched = true_cell(&labels, &truth_labels, cell);
         let truth_id = matched.map(|m| m.0);
@@ -694,12 +779,14 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             image_stats["mean"].as_f64().unwrap_or(f64::NAN),
             error_stats["mean"].as_f64().unwrap_or(f64::NAN)
         );
+        traces.push(error_trace);
         per_cell.push(json!({
             "cell": cell,
             "true_cell": truth_id,
             "mask_iou": matched.map(|m| m.1),
             "outcome": outcome.map(outcome_name),
             "completed": failure.is_none(),
+            "lifted": lifted,
             "path_length_um": cut.length_um,
             "reference_steps": lap,
             "odometry_gated_frames": gated_frames,
@@ -708,15 +795,19 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             "robot_frame_path_error_um": error_stats,
             "time_s": seconds,
         }));
-        if let Some(reason) = failure.or(lift) {
-            abort = Some(Abort { cell, reason });
+        let reason = match (failure, lift) {
+            (Some(f), Some(l)) if !lifted => Some(format!("{f}; {l}")),
+            (f, l) => f.or(l),
+        };
+        if let Some(reason) = reason {
+            abort = Some(Abort { cell, reason, lifted });
             break;
         }
     }
     trace
         .flush()
         .with_context(|| format!("cannot write {}", trace_path.display()))?;
-    rig.arm.send(Command::Stop)?;
+    let _ = rig.arm.send(Command::Stop);
 
     // Evaluation output (simulator ground truth): the grooves cut, and the plan.
     let coverage = rig.truth.groove_coverage();
@@ -777,24 +868,32 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         "intact": intact,
         "attempted": attempted,
         "success_rate": success_rate,
+        "success_rate_of_selected": if the_plan.selected.is_empty() { 0.0 } else { intact as f64 / the_plan.selected.len() as f64 },
         "mean_of_path_error_means_um": if all_errors.is_empty() { None } else { Some(all_errors.iter().sum::<f64>() / all_errors.len() as f64) },
-        "aborted": abort.as_ref().map(|a| json!({"cell": a.cell, "reason": a.reason})),
+        "aborted": abort.as_ref().map(|a| json!({"cell": a.cell, "reason": a.reason, "tool_lifted": a.lifted})),
         "frames": rig.frames,
         "frames_lost": rig.lost,
         "tip_found_again": recoveries,
-        "notes": "outcome: simulator ground truth (intact = freed and undamaged) of the true cell covering most of the segmented cell; path_error_um: true tip (robot frame, mid-exposure) to the planned robot-frame polyline over the following frames; image_path_error_um: true tip in the image to the planned pixel polyline times the nominal pixel size (includes calibration error); time_s: simulated time from leaving for the cut to the end of the lift",
+        "truth_final_tip_above_section_um": rig.truth.last_frame_tip().map(|t| t.tip_stage_um.z - thickness),
+        "notes": "outcome: simulator ground truth (intact = freed and undamaged) of the true cell covering most of the segmented cell; path_error_um: the true tip in the image (mid-exposure) to the planned pixel polyline times the nominal pixel size, over the following frames (control and calibration error together); robot_frame_path_error_um: the true tip in the robot frame to the planned robot-frame polyline; success_rate: intact / cut, success_rate_of_selected: intact / selected (refused cells count as failures); time_s: simulated time from leaving for the cut to the end of the lift",
     });
     let report_path = args.out.join("report.json");
     fs::write(&report_path, serde_json::to_string_pretty(&report)?)
         .with_context(|| format!("cannot write {}", report_path.display()))?;
+    dissect_report::write(&args.out, &report, &section, &coverage, &the_plan, &traces)?;
     eprintln!(
-        "{intact} of {attempted} cells intact; wrote report.json, trace.csv to {}",
+        "{intact} of {attempted} cells intact; wrote report.json, report.html, trace.csv to {}",
         args.out.display()
     );
     if let Some(a) = abort {
         bail!(
-            "the run ended early at cell {} (motion stopped, tool lifted; report.json written): {}",
+            "the run ended early at cell {} ({}; report.json written): {}",
             a.cell,
+            if a.lifted {
+                "motion stopped, tool lifted"
+            } else {
+                "the tool could not be lifted"
+            },
             a.reason
         );
     }

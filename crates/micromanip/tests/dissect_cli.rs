@@ -49,6 +49,12 @@ fn dissects_one_cell_on_the_tissue_scene() {
     let mean = cell["path_error_um"]["mean"].as_f64().unwrap();
     assert!(mean < 0.2, "path error mean {mean} µm");
     assert_eq!(report["success_rate"], 1.0);
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("<svg") && html.contains("overlay.png"),
+        "report.html lacks its plot or overlay"
+    );
+    assert!(out.join("overlay.png").exists());
     let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
     let rows = trace.lines().count();
     assert!(rows > 100, "{rows} trace rows");
@@ -61,4 +67,85 @@ fn refuses_a_scene_without_a_section() {
     let o = micromanip(&["dissect", "--sim", "dfts", "--out", out.to_str().unwrap()]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("no section"), "{}", stderr(&o));
+}
+
+/// Runs one cut on seed 7 with a simulator disturbance; returns the exit status, stderr, report.
+fn disturbed(flag: &str, value: &str) -> (bool, String, serde_json::Value, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let config = write(
+        dir.path(),
+        "small.toml",
+        "[camera]\nwidth_px = 640\nheight_px = 512\n",
+    );
+    let out = dir.path().join("dissect");
+    let o = micromanip(&[
+        "dissect",
+        "--sim",
+        "tissue",
+        "--seed",
+        "7",
+        "--config",
+        &config,
+        "--max-cells",
+        "1",
+        flag,
+        value,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let report = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    (o.status.success(), stderr(&o), report, trace)
+}
+
+#[test]
+fn a_device_fault_stops_the_cut_lifts_the_tool_and_says_why() {
+    let (ok, err, report, trace) = disturbed("--sim-fault", "limit-switch@40");
+    assert!(!ok, "a fault must end the run with an error");
+    assert!(
+        err.contains("LimitSwitch") && err.contains("tool lifted"),
+        "{err}"
+    );
+    let aborted = &report["aborted"];
+    assert!(aborted["reason"].as_str().unwrap().contains("fault"), "{aborted}");
+    assert_eq!(aborted["tool_lifted"], true);
+    // Ground truth: the apex is out of the section again (it cut 1.5 µm below the top).
+    let height = report["truth_final_tip_above_section_um"].as_f64().unwrap();
+    assert!(height > 0.0, "the tip ends {height} µm above the section top");
+    // No command after the fault: the 40 frames before it, one row each.
+    assert_eq!(trace.lines().count() - 1, 40, "trace rows");
+}
+
+#[test]
+fn a_manipulator_that_stops_answering_ends_the_run_with_the_reason() {
+    let (ok, err, report, _) = disturbed("--sim-fault", "disconnected@40");
+    assert!(!ok);
+    assert!(err.contains("does not answer"), "{err}");
+    assert!(
+        err.contains("could not be lifted"),
+        "the report must not claim a lift: {err}"
+    );
+    assert_eq!(report["aborted"]["tool_lifted"], false, "{}", report["aborted"]);
+    assert_eq!(report["cells"][0]["completed"], false);
+}
+
+#[test]
+fn losing_the_tip_stops_within_one_frame_and_lifts() {
+    // A bumped focus knob: the focal plane jumps 1.5 mm, the tracker loses the tip.
+    let (ok, err, report, trace) = disturbed("--sim-defocus-um", "1500@40");
+    assert!(!ok);
+    let reason = report["aborted"]["reason"].as_str().unwrap();
+    assert!(reason.contains("lost the tip at frame"), "{err}");
+    let lost_frame: u64 = reason.rsplit(' ').next().unwrap().parse().unwrap();
+    // The trace has one row per velocity command: the last is the frame before the lost one.
+    let last = trace.lines().last().unwrap();
+    let last_frame: u64 = last.split(',').nth(1).unwrap().parse().unwrap();
+    assert_eq!(
+        last_frame + 1,
+        lost_frame,
+        "a command was sent after the tip was lost: {last}"
+    );
+    assert_eq!(report["aborted"]["tool_lifted"], true);
+    let height = report["truth_final_tip_above_section_um"].as_f64().unwrap();
+    assert!(height > 0.0, "the tip ends {height} µm above the section top");
 }

@@ -1,10 +1,11 @@
 //! The validated arguments of `micromanip dfts`.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use mm_rig::RigErrorKind;
 
 use super::path::UserPath;
 use crate::cli::DftsArgs;
+use crate::inject::{parse_defocus, parse_fault};
 use crate::sim_cmd::positive;
 
 /// Validated arguments.
@@ -22,18 +23,6 @@ pub(super) struct Settings {
     pub(super) lift_um: f64,
     pub(super) fault: Option<(RigErrorKind, usize)>,
     pub(super) defocus: Option<(f64, usize)>,
-}
-
-/// Splits `VALUE@FRAME`.
-pub(super) fn at_frame<'a>(flag: &str, value: &'a str, what: &str) -> Result<(&'a str, usize)> {
-    let Some((head, frame)) = value.rsplit_once('@') else {
-        bail!("{flag} {value:?} must be {what}@FRAME (FRAME: the servo frame, from 0)");
-    };
-    let frame = frame
-        .trim()
-        .parse::<usize>()
-        .with_context(|| format!("{flag} {value:?}: {frame:?} is not a frame number"))?;
-    Ok((head.trim(), frame))
 }
 
 impl Settings {
@@ -69,31 +58,11 @@ impl Settings {
         }
         let fault = match &args.sim_fault {
             None => None,
-            Some(v) => {
-                let (kind, frame) = at_frame("--sim-fault", v, "KIND")?;
-                let kind = match kind {
-                    "timeout" => RigErrorKind::Timeout,
-                    "disconnected" => RigErrorKind::Disconnected,
-                    "limit-switch" => RigErrorKind::LimitSwitch,
-                    "other" => RigErrorKind::Other,
-                    other => bail!(
-                        "--sim-fault: {other:?} is not a fault; choose timeout, disconnected, limit-switch or other"
-                    ),
-                };
-                Some((kind, frame))
-            }
+            Some(v) => Some(parse_fault("--sim-fault", v)?),
         };
         let defocus = match &args.sim_defocus_um {
             None => None,
-            Some(v) => {
-                let (dz, frame) = at_frame("--sim-defocus-um", v, "DZ")?;
-                let dz = dz
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|d| d.is_finite())
-                    .with_context(|| format!("--sim-defocus-um {v:?}: {dz:?} is not a number of µm"))?;
-                Some((dz, frame))
-            }
+            Some(v) => Some(parse_defocus("--sim-defocus-um", v)?),
         };
         Ok(Self {
             path: UserPath::read(&args.path)?,
