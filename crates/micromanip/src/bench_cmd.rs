@@ -19,6 +19,7 @@ pub fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Vision(args) => crate::bench_vision::run(&args),
         BenchCommand::Control(args) => crate::bench_control::run(&args),
+        BenchCommand::Deform(args) => crate::bench_deform::run(&args),
         BenchCommand::Sim { scene, reps } => {
             if reps == 0 {
                 bail!("--reps must be at least 1");

@@ -57,6 +57,49 @@ pub enum Command {
     /// with plots, trace.csv, commands.csv and overlay.png; stops and lifts on a lost tip or a
     /// device fault.
     Dfts(DftsArgs),
+    /// Embryo injection: track the membrane and the dimple angle per frame (Snake), regress
+    /// ln α on the displacement (and radius); frames.csv, regression, plots, overlays, report.
+    Deform(DeformArgs),
+}
+
+/// `micromanip deform ...`
+#[derive(Debug, Args)]
+pub struct DeformArgs {
+    /// Simulator scene: embryo.
+    #[arg(long)]
+    pub sim: Option<String>,
+    /// Folder of frames (PNG or TIFF, in name order) instead of the simulator.
+    #[arg(long)]
+    pub frames: Option<PathBuf>,
+    /// CSV of pipette displacements, µm, one per frame (the last column; a header is
+    /// skipped). Required with --frames; on the simulator the default is -100, -50, 0, 10,
+    /// ..., 800.
+    #[arg(long)]
+    pub displacements: Option<PathBuf>,
+    /// First simulator seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Simulated embryos (seeds seed, seed+1, ...); eq. 3 needs more than one.
+    #[arg(long, default_value_t = 1)]
+    pub embryos: u32,
+    /// Embryo scene config (TOML over its defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Pixel size of --frames, µm/px (the paper's camera: 4).
+    #[arg(long)]
+    pub um_per_px: Option<f64>,
+    /// Outer diameter of the injection pipette, µm.
+    #[arg(long, default_value_t = 100.0)]
+    pub pipette_outer_diameter_um: f64,
+    /// Write an overlay image every this many frames (and the last).
+    #[arg(long, default_value_t = 10)]
+    pub overlay_every: u32,
+    /// Output folder (must not exist, or be empty, unless --overwrite).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write into a non-empty folder.
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
 /// `micromanip dfts ...`
@@ -507,6 +550,9 @@ pub enum SimCommand {
 /// `micromanip bench ...`
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
+    /// Time the deformation pipeline per step on simulated 1280x1024 embryo frames, and the
+    /// Snake alone on the baseline's embryo frame (scikit-image's active_contour).
+    Deform(BenchDeformArgs),
     /// Time the simulator's frame rendering (the budget: 5 ms at 1280x1024 on one core).
     Sim {
         /// Scene and overrides.
@@ -554,4 +600,19 @@ pub struct BenchVisionArgs {
     /// Approximate seconds of timing per operation.
     #[arg(long, default_value_t = 1.0)]
     pub target_s: f64,
+}
+
+/// `micromanip bench deform ...`
+#[derive(Debug, Args)]
+pub struct BenchDeformArgs {
+    /// The baseline inputs (../shared/bench/make_inputs.py): embryo_400x400.png and
+    /// manifest.json for the Snake line; without it only the pipeline lines are printed.
+    #[arg(long)]
+    pub inputs: Option<PathBuf>,
+    /// Simulator seed of the embryo.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Timed passes over the indentation run (81 frames each).
+    #[arg(long, default_value_t = 3)]
+    pub passes: u32,
 }

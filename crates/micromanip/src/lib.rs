@@ -22,9 +22,11 @@
 
 pub mod bench_cmd;
 pub mod bench_control;
+pub mod bench_deform;
 pub mod bench_vision;
 pub mod calibrate_cmd;
 pub mod cli;
+pub mod deform_cmd;
 pub mod detect_cmd;
 pub mod dfts_cmd;
 pub mod dissect_cmd;
@@ -74,6 +76,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::Plan(args) => plan_cmd::run(&args),
         cli::Command::Dissect(args) => dissect_cmd::run(&args),
         cli::Command::Dfts(args) => dfts_cmd::run(&args),
+        cli::Command::Deform(args) => deform_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -304,7 +304,10 @@ fn shape_changes_continuously_with_displacement() {
             .step_by(4)
             .map(|&p| distance_to_polygon(p, &previous))
             .fold(0.0, f64::max);
-        assert!(worst < 1.0, "d {d}: moved {worst} px in 5 µm");
+        // Up to 1.5 px at first contact, where the straight walls leaving the pipette edges
+        // (steeper than the circle) grow out of it; under 1 px once the dimple is formed.
+        let limit = if d <= 20.0 { 1.5 } else { 1.0 };
+        assert!(worst < limit, "d {d}: moved {worst} px in 5 µm");
         previous = now;
     }
 }

@@ -33,7 +33,8 @@
 //! For `d ≥ 0` the membrane is, counter-clockwise from the contact point: the pipette's flat
 //! end face between the edge lines `y = axis ∓ w`; a free membrane leaving each edge along the
 //! ray that makes the measured α equal the law (rays at `β₀ ± α/2`, `β₀` the bisector of the
-//! undeformed circle's tangents at the edge lines, 0 on a centred axis), a cubic Bézier that
+//! undeformed circle's tangents at the edge lines, 0 on a centred axis), straight for 20 px
+//! (so the angle at the edge is one a 4 µm/px camera resolves), then a cubic Bézier that
 //! rejoins the circle tangentially a shoulder beyond where the straight wall would leave it;
 //! the undeformed arc round the back. The tip sits `δ(d) = limit·r·d / (d + d_half)` inside
 //! the undeformed contact point ([`depth_um`]; defaults 0.85 and 450 µm: δ(400 µm) = 0.40 r,

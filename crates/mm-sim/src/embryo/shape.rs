@@ -7,7 +7,8 @@
 //!    edge `E↑ = (u_tip, v_axis + w)`, where `u_tip` is the undeformed contact point moved in by
 //!    the dimple depth `δ(d) = limit·r·d / (d + d_half)` ([`depth_um`]; defaults 0.85 and
 //!    450 µm: δ(100 µm) = 0.15 r, δ(400) = 0.40 r, δ(800) = 0.54 r, δ'(0) = 0.59);
-//! 2. the upper **free membrane**: a cubic Bézier leaving `E↑` along the ray that makes the
+//! 2. the upper **free membrane**: a straight wall for 20 px (or half the way to the rejoin
+//!    point, if shorter), then a cubic Bézier, leaving `E↑` along the ray that makes the
 //!    measured dimple angle equal the law (the rays at `E↑`/`E↓` are `β₀ ± α/2`, `β₀` the
 //!    bisector of the undeformed circle's tangents at the two edge lines, 0 on a centred axis)
 //!    and meeting the circle tangentially at `J↑`;
@@ -54,6 +55,10 @@ const SHOULDER_PER_TURN: f64 = 0.35;
 /// between the end tangents goes from the first to the second value.
 const PARABOLA_FROM_SIN: f64 = 0.17;
 const PARABOLA_FULL_SIN: f64 = 0.42;
+/// The free membrane leaves each pipette edge along a straight wall this long, px, or this
+/// share of the distance to where it rejoins the circle, whichever is shorter.
+const STRAIGHT_WALL_PX: f64 = 20.0;
+const STRAIGHT_SHARE_OF_CHORD: f64 = 0.5;
 /// Shortest Bézier handle, as a fraction of the chord.
 const MIN_HANDLE_OF_CHORD: f64 = 0.25;
 
@@ -234,6 +239,11 @@ fn push_free_membrane(out: &mut Vec<V>, r: f64, edge: V, theta: f64) -> f64 {
     let rejoin = V::new(r * phi_rejoin.cos(), r * phi_rejoin.sin());
     let rejoin_dir = V::new(-phi_rejoin.sin(), phi_rejoin.cos());
 
+    // The membrane leaves the edge straight for a while, so its angle there is what a camera
+    // a few µm per pixel can see (a turn within a pixel or two of the edge could not be).
+    let straight = STRAIGHT_WALL_PX.min(STRAIGHT_SHARE_OF_CHORD * (rejoin - edge).norm());
+    push_segment(out, edge, edge + dir * straight);
+    let edge = edge + dir * straight;
     let chord = rejoin - edge;
     let (mut a, mut b) = (chord.norm() / 3.0, chord.norm() / 3.0);
     let sin_between = cross(dir, rejoin_dir);

@@ -1,0 +1,215 @@
+//! Accuracy of the whole pipeline against the simulator's ground truth (`mm_sim::embryo`, the
+//! paper's indentation run: two pre-contact frames, then d = 0, 10, …, 800 µm) for a few
+//! embryos. Ground truth is read here only; the tracker sees the frames and `d`.
+//!
+//! Measured with `cargo test -p mm-deform --profile ci --test accuracy_on_sim -- --nocapture`
+//! (seeds 1-3, default scene): mean contour distance 0.24-0.28 px per run (worst frame
+//! 0.50 px); tip within 0.30 px; dimple angle for d ≥ 20 µm: median |error| 0.57-0.70°,
+//! every frame within 2° (worst 1.72-1.79°, the target), biased by about +0.9°; at
+//! d = 0 and 10 µm, where the dimple is under 1.5 px deep, the error is +10..+15° and
+//! +3..+5° (see `dimple_angle_follows_the_truth`): the target is not met there.
+#![allow(clippy::unwrap_used)]
+
+use std::sync::OnceLock;
+
+use mm_core::{Frame, PixelFormat};
+use mm_deform::contour::mean_distance_to_polygon;
+use mm_deform::regress::fit_eq2;
+use mm_deform::{DeformTracker, TrackerConfig};
+use mm_sim::embryo::{default_displacements_um, AlphaLaw, EmbryoConfig, EmbryoScene};
+
+const SEEDS: [u64; 3] = [1, 2, 3];
+const PRE_CONTACT_UM: [f64; 2] = [-40.0, -20.0];
+/// From here on the simulator's free membrane is resolved by the image (see the angle test).
+const RESOLVED_FROM_UM: f64 = 20.0;
+
+/// One frame's measurement next to its truth.
+#[derive(Debug, Clone)]
+struct Eval {
+    d_um: f64,
+    alpha: Option<f64>,
+    true_alpha: Option<f64>,
+    contour_px: f64,
+    tip_px: f64,
+    failures: usize,
+}
+
+struct Run {
+    seed: u64,
+    law: AlphaLaw,
+    frames: Vec<Eval>,
+}
+
+fn run(seed: u64) -> Run {
+    let mut scene = EmbryoScene::new(EmbryoConfig::default(), seed).unwrap();
+    let mut tracker = DeformTracker::new(TrackerConfig::default()).unwrap();
+    let mut frame = Frame::new(1, 1, PixelFormat::Gray8).unwrap();
+    let ds = PRE_CONTACT_UM.iter().copied().chain(default_displacements_um());
+    let frames = ds
+        .map(|d| {
+            let truth = scene.render(d, &mut frame);
+            let r = tracker.process(frame.gray8().unwrap(), d);
+            Eval {
+                d_um: d,
+                alpha: r.alpha_deg(),
+                true_alpha: truth.alpha_deg,
+                contour_px: mean_distance_to_polygon(&r.contour_px, &truth.contour_px),
+                tip_px: r
+                    .pipette
+                    .map_or(f64::INFINITY, |p| p.tip_px.distance(&truth.tip_px)),
+                failures: r.failures.len(),
+            }
+        })
+        .collect();
+    Run {
+        seed,
+        law: scene.law(),
+        frames,
+    }
+}
+
+fn runs() -> &'static [Run] {
+    static RUNS: OnceLock<Vec<Run>> = OnceLock::new();
+    RUNS.get_or_init(|| SEEDS.iter().map(|&s| run(s)).collect())
+}
+
+fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Prints the angle error of every contact frame for each seed (a table for the report).
+#[test]
+fn angle_errors_per_frame() {
+    let rs = runs();
+    let n = rs[0].frames.len();
+    let mut line = String::new();
+    for i in 0..n {
+        let d = rs[0].frames[i].d_um;
+        if d < 0.0 {
+            continue;
+        }
+        let e: Vec<f64> = rs
+            .iter()
+            .map(|r| r.frames[i].alpha.unwrap_or(f64::NAN) - r.frames[i].true_alpha.unwrap())
+            .collect();
+        line.push_str(&format!("{d}:{:+.1}/{:+.1}/{:+.1} ", e[0], e[1], e[2]));
+    }
+    eprintln!("ERRS {line}");
+}
+
+#[test]
+fn every_frame_is_tracked_without_failure() {
+    for r in runs() {
+        for f in &r.frames {
+            assert_eq!(f.failures, 0, "seed {} d {}: {f:?}", r.seed, f.d_um);
+        }
+    }
+}
+
+#[test]
+fn contour_lies_within_one_pixel_of_the_membrane() {
+    for r in runs() {
+        let d: Vec<f64> = r.frames.iter().map(|f| f.contour_px).collect();
+        let mean = d.iter().sum::<f64>() / d.len() as f64;
+        let worst = d.iter().copied().fold(0.0, f64::max);
+        eprintln!("seed {}: mean distance of snake points to the true membrane {mean:.3} px (worst frame {worst:.3})", r.seed);
+        assert!(
+            mean < 0.5 && worst < 1.0,
+            "seed {}: mean {mean}, worst {worst}",
+            r.seed
+        );
+    }
+}
+
+#[test]
+fn pipette_tip_is_found_within_a_third_of_a_pixel() {
+    for r in runs() {
+        let worst = r.frames.iter().map(|f| f.tip_px).fold(0.0, f64::max);
+        eprintln!("seed {}: worst tip error {worst:.3} px", r.seed);
+        assert!(worst < 0.35, "seed {}: {worst}", r.seed);
+    }
+}
+
+#[test]
+fn no_angle_before_contact() {
+    for r in runs() {
+        for f in r.frames.iter().filter(|f| f.d_um < 0.0) {
+            assert_eq!(f.alpha, None, "seed {} d {}", r.seed, f.d_um);
+        }
+    }
+}
+
+/// For d ≥ 30 µm the angle follows the truth; below, the simulator's free membrane turns by
+/// 5-9° within the 4 px next to the pipette edge (its "contact bulge", smaller than the rim is
+/// wide) and the measurement, which sees the membrane from 4 px on, reads high.
+#[test]
+fn dimple_angle_follows_the_truth() {
+    for r in runs() {
+        let errors: Vec<(f64, f64)> = r
+            .frames
+            .iter()
+            .filter(|f| f.d_um >= 0.0)
+            .map(|f| (f.d_um, f.alpha.unwrap() - f.true_alpha.unwrap()))
+            .collect();
+        let resolved: Vec<f64> = errors
+            .iter()
+            .filter(|(d, _)| *d >= RESOLVED_FROM_UM)
+            .map(|(_, e)| e.abs())
+            .collect();
+        let within_2 = resolved.iter().filter(|e| **e <= 2.0).count() as f64 / resolved.len() as f64;
+        let median = percentile(resolved.clone(), 0.5);
+        let worst = resolved.iter().copied().fold(0.0, f64::max);
+        let early: Vec<String> = errors
+            .iter()
+            .take(3)
+            .map(|(d, e)| format!("{d}: {e:+.1}"))
+            .collect();
+        eprintln!(
+            "seed {}: |alpha error| for d >= {RESOLVED_FROM_UM} um: median {median:.2} deg, {:.0} % within 2 deg, worst {worst:.2}; d = {}",
+            r.seed,
+            100.0 * within_2,
+            early.join(", ")
+        );
+        assert!(median < 1.0, "seed {}: median {median}", r.seed);
+        assert!(worst <= 2.0, "seed {}: worst {worst} (target 2 deg)", r.seed);
+    }
+}
+
+/// The regression of eq. 2 on one embryo's measured angles (d ≥ 30 µm) against its true law.
+/// Measured (seeds 1-3): c1 within 3 % and c2 within 7 % of the truth, R² > 99.7 %, but the
+/// true c2 lies 3-4 standard errors above the 95 % interval: the angle's residual systematic
+/// error (+1..+3° at d = 30-80 µm, about 0 beyond) is larger than its noise (S ≈ 0.01).
+#[test]
+fn regression_recovers_the_law_of_one_embryo() {
+    for r in runs() {
+        let contact: Vec<&Eval> = r.frames.iter().filter(|f| f.d_um >= RESOLVED_FROM_UM).collect();
+        let d: Vec<f64> = contact.iter().map(|f| f.d_um).collect();
+        let alpha: Vec<f64> = contact.iter().map(|f| f.alpha.unwrap()).collect();
+        let fit = fit_eq2(&d, &alpha).unwrap();
+        let (c1, c2) = (fit.term("d").unwrap(), fit.term("d^2").unwrap());
+        let inside = |t: &mm_deform::regress::Term, v: f64| t.ci95[0] <= v && v <= t.ci95[1];
+        eprintln!(
+            "seed {} (true c0 {:.5}, c1 {:.6e}, c2 {:.4e}); c1 in 95 % CI: {}, c2 in 95 % CI: {}, c1 off by {:.1} SE, c2 by {:.1} SE\n{fit}",
+            r.seed,
+            r.law.c0,
+            r.law.c1,
+            r.law.c2,
+            inside(c1, r.law.c1),
+            inside(c2, r.law.c2),
+            (c1.coef - r.law.c1) / c1.std_error,
+            (c2.coef - r.law.c2) / c2.std_error,
+        );
+        assert!(
+            (c1.coef / r.law.c1 - 1.0).abs() < 0.05,
+            "seed {}: c1 {c1:?}",
+            r.seed
+        );
+        assert!(
+            (c2.coef / r.law.c2 - 1.0).abs() < 0.12,
+            "seed {}: c2 {c2:?}",
+            r.seed
+        );
+        assert!(fit.r_squared > 0.995, "seed {}", r.seed);
+    }
+}
