@@ -15,13 +15,14 @@ use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use mm_calib::CalibrationFile;
-use mm_core::{Frame, PixelFormat, Pixels, Point2, Px};
+use mm_core::{Frame, Point2, Px};
 use mm_plan::{
     plan, plan_manual, verify_plan, well_separated_cells, Plan, PlanError, PlanParams, Refusal, Selection,
 };
 use serde_json::json;
 
 use crate::cli::PlanArgs;
+use crate::draw::Canvas;
 use crate::input::{check_labels_fit, read_frame, read_labels};
 use crate::output::{prepare_dir, write_png};
 
@@ -233,38 +234,13 @@ pub fn run(args: &PlanArgs) -> Result<()> {
 
 /// The image in colour with every path drawn 3 px wide and its start marked.
 fn overlay(image: &Frame, plan: &Plan) -> Result<Frame> {
-    let (w, h) = (image.width(), image.height());
-    let mut rgb = Vec::with_capacity(w as usize * h as usize * 3);
-    match image.pixels() {
-        Pixels::Rgb8(v) => rgb.extend_from_slice(v),
-        _ => {
-            let mut luma = Vec::new();
-            image.luma8_into(&mut luma);
-            rgb.extend(luma.iter().flat_map(|&g| [g, g, g]));
-        }
-    }
-    let mut paint = |x: f64, y: f64, radius: i64, colour: [u8; 3]| {
-        let (cx, cy) = (x.round() as i64, y.round() as i64);
-        for dy in -radius..=radius {
-            for dx in -radius..=radius {
-                let (px, py) = (cx + dx, cy + dy);
-                if px >= 0 && py >= 0 && px < i64::from(w) && py < i64::from(h) {
-                    let i = 3 * (py as usize * w as usize + px as usize);
-                    rgb[i..i + 3].copy_from_slice(&colour);
-                }
-            }
-        }
-    };
+    let mut canvas = Canvas::from_frame(image);
     for (order, cut) in plan.cuts.iter().enumerate() {
         let colour = PATH_COLOURS[order % PATH_COLOURS.len()];
-        for p in &cut.points {
-            paint(p.x, p.y, 1, colour);
+        for &p in &cut.points {
+            canvas.dot(p, 1, colour);
         }
-        paint(cut.start.x, cut.start.y, 3, [255, 255, 255]);
+        canvas.dot(cut.start, 3, [255, 255, 255]);
     }
-    let mut frame = Frame::new(w, h, PixelFormat::Rgb8)?;
-    if let Pixels::Rgb8(out) = frame.pixels_mut() {
-        out.copy_from_slice(&rgb);
-    }
-    Ok(frame)
+    canvas.into_frame()
 }
