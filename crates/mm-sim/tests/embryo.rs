@@ -463,57 +463,13 @@ fn frames_have_the_camera_size_and_scale() {
     assert_eq!((d.len(), d[0], d[80]), (81, 0.0, 800.0));
 }
 
-/// Minimal PNG writer (8-bit grey, stored deflate blocks): previews without an image dependency.
+/// Writes an 8-bit grey preview.
 fn write_png(path: &str, frame: &Frame) {
-    fn crc32(bytes: &[u8]) -> u32 {
-        let mut crc = 0xFFFF_FFFFu32;
-        for &b in bytes {
-            crc ^= u32::from(b);
-            for _ in 0..8 {
-                crc = if crc & 1 == 1 {
-                    (crc >> 1) ^ 0xEDB8_8320
-                } else {
-                    crc >> 1
-                };
-            }
-        }
-        !crc
-    }
-    fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
-        out.extend((data.len() as u32).to_be_bytes());
-        let mut body = kind.to_vec();
-        body.extend_from_slice(data);
-        out.extend(&body);
-        out.extend(crc32(&body).to_be_bytes());
-    }
-    let (w, h) = (frame.width() as usize, frame.height() as usize);
-    let mut raw = Vec::with_capacity((w + 1) * h);
-    for row in gray(frame).chunks_exact(w) {
-        raw.push(0);
-        raw.extend_from_slice(row);
-    }
-    let mut zlib = vec![0x78, 0x01];
-    let blocks: Vec<&[u8]> = raw.chunks(65_535).collect();
-    for (i, block) in blocks.iter().enumerate() {
-        zlib.push(u8::from(i + 1 == blocks.len()));
-        zlib.extend((block.len() as u16).to_le_bytes());
-        zlib.extend((!(block.len() as u16)).to_le_bytes());
-        zlib.extend_from_slice(block);
-    }
-    let (mut a, mut b) = (1u32, 0u32);
-    for &byte in &raw {
-        a = (a + u32::from(byte)) % 65_521;
-        b = (b + a) % 65_521;
-    }
-    zlib.extend(((b << 16) | a).to_be_bytes());
-    let mut png = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
-    let mut header = (w as u32).to_be_bytes().to_vec();
-    header.extend((h as u32).to_be_bytes());
-    header.extend([8, 0, 0, 0, 0]);
-    chunk(&mut png, b"IHDR", &header);
-    chunk(&mut png, b"IDAT", &zlib);
-    chunk(&mut png, b"IEND", &[]);
-    std::fs::write(path, png).unwrap();
+    let (w, h) = (frame.width(), frame.height());
+    image::GrayImage::from_raw(w, h, gray(frame).to_vec())
+        .unwrap()
+        .save(path)
+        .unwrap();
 }
 
 #[test]
