@@ -515,7 +515,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     );
     writeln!(
         trace,
-        "time_s,frame,cell,tip_x_px,tip_y_px,tip_x_um,tip_y_um,ref_x_um,ref_y_um,u_x_um_per_s,u_y_um_per_s,true_x_um,true_y_um,error_um,odometry_gap_um"
+        "time_s,frame,cell,tip_x_px,tip_y_px,tip_x_um,tip_y_um,ref_x_um,ref_y_um,u_x_um_per_s,u_y_um_per_s,true_x_um,true_y_um,error_um,odometry_gap_um,true_depth_um"
     )?;
     let mut per_cell = Vec::new();
     let mut traces = Vec::new();
@@ -716,6 +716,8 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             }
             pending = u;
             let truth = rig.truth.last_frame_tip();
+            // Evaluation only: how far below the section's top the apex really is.
+            let true_depth = truth.map_or(f64::NAN, |t| thickness - t.tip_stage_um.z);
             let (true_um, error) = match truth {
                 Some(t) => {
                     let p = t.tip_robot_um.xy();
@@ -731,7 +733,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             let r = reference.at(k);
             writeln!(
                 trace,
-                "{:.5},{},{cell},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4}",
+                "{:.5},{},{cell},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3}",
                 rig.frame.info.timestamp.as_secs_f64(),
                 rig.frame.info.index,
                 tip_px.x,
@@ -745,7 +747,8 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                 true_um.x,
                 true_um.y,
                 error,
-                odometry_gap
+                odometry_gap,
+                true_depth
             )?;
         }
         // Stop and lift, whatever went wrong; a lift that fails is the reason the run ends.
