@@ -48,6 +48,15 @@
 //! error mean of the per-cell means 0.156 µm, median 0.103, worst 1.15 µm (seed 20); 19.1 s
 //! per cell (median, simulated), at most 23.6 s. Before these changes: 29 of 40 (72.5 %).
 //!
+//! At the default 1280x1024 (a 208x166 µm view), seeds 1–20, `--max-cells 3` (59 cut): 45
+//! intact (76.3 %), 10 not freed, 1 damaged, 4 runs stopped on a lost tip; path error mean
+//! 0.199 µm. Across the wider view the mount's tilt (≤ 2°) moves the section's height at a
+//! cell by up to 3.5 µm from the calibration start's, so the commanded 1.5 µm depth becomes
+//! −0.5 to 4.9 µm (seed 8, the trace's `true_depth_um`): too shallow to free the cell, or deep
+//! enough for the slot to reach it. Measuring the plane's height at each cut (focusing the tip
+//! against the fixed focal plane) is the next step; a Tenengrad-of-darkening descent was tried
+//! and is biased once the apex enters the section.
+//!
 //! ## Following
 //! Every frame: the tracker's tip (the NCC measurement, else the Kalman estimate), px →
 //! `robot_from_image` → µm; one frame of latency is compensated as the MPC docs describe
