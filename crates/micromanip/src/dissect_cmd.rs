@@ -48,14 +48,19 @@
 //! error mean of the per-cell means 0.156 µm, median 0.103, worst 1.15 µm (seed 20); 19.1 s
 //! per cell (median, simulated), at most 23.6 s. Before these changes: 29 of 40 (72.5 %).
 //!
-//! At the default 1280x1024 (a 208x166 µm view), seeds 1–20, `--max-cells 3` (59 cut): 45
-//! intact (76.3 %), 10 not freed, 1 damaged, 4 runs stopped on a lost tip; path error mean
-//! 0.199 µm. Across the wider view the mount's tilt (≤ 2°) moves the section's height at a
-//! cell by up to 3.5 µm from the calibration start's, so the commanded 1.5 µm depth becomes
-//! −0.5 to 4.9 µm (seed 8, the trace's `true_depth_um`): too shallow to free the cell, or deep
-//! enough for the slot to reach it. Measuring the plane's height at each cut (focusing the tip
-//! against the fixed focal plane) is the next step; a Tenengrad-of-darkening descent was tried
-//! and is biased once the apex enters the section.
+//! ## The plane's height at each cut
+//! Across the default 1280x1024 view (208x166 µm) the mount's tilt (≤ 2°) moves the
+//! section's height at a cell by up to 3.5 µm from the calibration start's, more than the
+//! cut's depth: without correction the commanded 1.5 µm became −0.5 to 4.9 µm (seed 8, the
+//! trace's `true_depth_um`), and 20 seeds gave 45 of 59 cells intact (76.3 %), 10 not freed.
+//! So before each cut the tool comes down to 4 µm above the calibration plane and the focal
+//! plane is swept down past the apex (`tool_focus`): the focal height of the sharpest apex
+//! tells how far above the section it is here, and the tool goes down to the plane's height
+//! there. On seed 8 the true depths became 0.8–2.5, 0.7–2.6 and 1.6–3.2 µm (the tilt along a
+//! path still spreads them). Seeds 1–20 at 1280x1024, `--max-cells 3` (59 cut): 53 intact
+//! (89.8 %), 1 damaged, 2 not freed, 3 runs stopped safely on a lost tip (their remaining
+//! cells count as failures); true depth per cell 1.16–2.67 µm (mean 1.88: the sweep's peak
+//! sits a little low); path error mean 0.142 µm. At 640x512 nothing changed: 34/36 (94.4 %).
 //!
 //! ## Following
 //! Every frame: the tracker's tip (the NCC measurement, else the Kalman estimate), px →
@@ -104,6 +109,7 @@ use crate::inject::{parse_defocus, parse_fault};
 use crate::input::{check_labels_fit, read_labels};
 use crate::output::{prepare_dir, write_labels_png, write_png};
 use crate::sim_cmd::{load_config, positive};
+use crate::tool_focus::tip_focal_height;
 
 /// The calibration plane this far above the section's top, µm (as `calibrate`'s default).
 const PLANE_ABOVE_SECTION_UM: f64 = 1.0;
@@ -148,6 +154,13 @@ const GATED_FRAMES_BEFORE_ABORT: u32 = 60;
 /// Weight of each agreeing frame in the running offset.
 const ODOMETRY_BIAS_GAIN: f64 = 0.05;
 
+/// Before each cut the tool comes down to this far above the calibration plane, where the
+/// focal sweep finds the apex's height (`tool_focus`), µm: above a 2° tilt over 100 µm (3.5).
+const FOCUS_SEARCH_ABOVE_UM: f64 = 4.0;
+/// The focal sweep starts this far above where the apex would be without tilt, µm, and ends
+/// this far above the section's top (the section's own texture sharpens below).
+const FOCUS_SWEEP_UM: f64 = 4.0;
+const FOCUS_SWEEP_LOWEST_ABOVE_SECTION_UM: f64 = 0.5;
 /// Moves between cuts this far above the calibration plane, µm: a 2° tilt of the robot's xy
 /// plane against the slide over 100 µm of travel is 3.5 µm.
 const TRANSIT_LIFT_UM: f64 = 5.0;
@@ -516,8 +529,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     let truth_labels = rig.truth.labels();
 
     // 4. Cut.
-    let cut_z = plane_z - (PLANE_ABOVE_SECTION_UM + depth_um);
-    let cut_focal_z = plane_focal_z - (plane_z - cut_z);
+    let cut_focal_z = plane_focal_z - (PLANE_ABOVE_SECTION_UM + depth_um);
     let trace_path = args.out.join("trace.csv");
     let mut trace = std::io::BufWriter::new(
         fs::File::create(&trace_path).with_context(|| format!("cannot create {}", trace_path.display()))?,
@@ -538,12 +550,13 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     'cuts: for (cut_px, cut) in the_plan.cuts.iter().zip(&robot.cuts) {
         let cell = cut.cell;
         let t0 = rig.frame.info.timestamp;
-        eprintln!("cell {cell}: moving to the start, lowering to {cut_z:.2} µm");
+        eprintln!("cell {cell}: moving to the start");
         // Transit well above the plane: the robot's xy plane is tilted against the slide, so
         // over tens of µm a move at the plane's height could dip into the section. A tip lost
         // on the way (out of the section) is found again by the motion cue, once.
         let transit_z = plane_z + TRANSIT_LIFT_UM;
         let transit_focal_z = plane_focal_z + TRANSIT_LIFT_UM;
+        let approach_z = plane_z + FOCUS_SEARCH_ABOVE_UM;
         let mut lost = None;
         for attempt in 0..2 {
             let here = or_abort!(rig.arm.position(), cell, abort, 'cuts);
@@ -554,7 +567,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                 None => {
                     or_abort!(rig.move_to(Point3::new(cut.start.x, cut.start.y, transit_z)), cell, abort, 'cuts);
                     or_abort!(
-                        move_z(&mut rig, &mut focus, cut.start, transit_z, plane_z, transit_focal_z),
+                        move_z(&mut rig, &mut focus, cut.start, transit_z, approach_z, transit_focal_z),
                         cell,
                         abort,
                         'cuts
@@ -592,12 +605,64 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             });
             break;
         }
-        if let Some(reason) = or_abort!(move_z(&mut rig, &mut focus, cut.start, plane_z, cut_z, plane_focal_z), cell, abort, 'cuts)
+        // The height of the calibration plane here (the mount's tilt: `tool_focus`): with the
+        // tool held above, sweep the focal plane down past the apex; its focal height says how
+        // far above the section the apex is here.
+        let approach_focal_z = plane_focal_z + FOCUS_SEARCH_ABOVE_UM;
+        let mut tip_here = None;
+        for _ in 0..3 {
+            if let FollowStep::Tracked(u) = or_abort!(rig.step(), cell, abort, 'cuts) {
+                tip_here = (u.state != TrackState::Lost).then(|| u.measured.unwrap_or(u.filtered));
+            }
+        }
+        let found = match (shank, tip_here) {
+            (Some(s), Some(tip)) => or_abort!(
+                tip_focal_height(
+                    &mut rig,
+                    &mut focus,
+                    tip,
+                    s.axis,
+                    um_per_px,
+                    approach_focal_z + FOCUS_SWEEP_UM,
+                    thickness + FOCUS_SWEEP_LOWEST_ABOVE_SECTION_UM,
+                ),
+                cell,
+                abort,
+                'cuts
+            ),
+            _ => None,
+        };
+        // Back to following the tip in focus, then down to the plane's height here.
+        let tip_focal = found.unwrap_or(approach_focal_z);
+        or_abort!(focus.move_z_to(tip_focal), cell, abort, 'cuts);
+        for _ in 0..SETTLE_FRAMES {
+            or_abort!(rig.step(), cell, abort, 'cuts);
+        }
+        if found.is_none() {
+            eprintln!("cell {cell}: the tip did not come into focus in the sweep; cutting from the calibration plane");
+        }
+        let cell_plane_z = approach_z - (tip_focal - plane_focal_z);
+        let cut_z = cell_plane_z - (PLANE_ABOVE_SECTION_UM + depth_um);
+        eprintln!(
+            "cell {cell}: the plane lies {:+.2} µm from the calibration start's here; lowering to {cut_z:.2} µm",
+            cell_plane_z - plane_z
+        );
+        if let Some(reason) = or_abort!(move_z(&mut rig, &mut focus, cut.start, approach_z, cell_plane_z, tip_focal), cell, abort, 'cuts)
+        {
+            let _ = rig.arm.send(Command::Stop);
+            abort = Some(Abort {
+                cell,
+                reason,
+                lifted: true,
+            });
+            break;
+        }
+        if let Some(reason) = or_abort!(move_z(&mut rig, &mut focus, cut.start, cell_plane_z, cut_z, plane_focal_z), cell, abort, 'cuts)
         {
             let stopped = rig.arm.send(Command::Stop).is_ok();
             // The tracker is lost: the lift is blind, and it is done if the moves were.
             let lifted =
-                stopped && move_z(&mut rig, &mut focus, cut.start, cut_z, plane_z, cut_focal_z).is_ok();
+                stopped && move_z(&mut rig, &mut focus, cut.start, cut_z, cell_plane_z, cut_focal_z).is_ok();
             abort = Some(Abort { cell, reason, lifted });
             break;
         }
@@ -631,6 +696,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             cell,
             points: Vec::new(),
         };
+        let mut true_depths = Vec::new();
         let lap = reference.points.len();
         let mut failure = None;
         for k in 0..=lap {
@@ -727,6 +793,9 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             let truth = rig.truth.last_frame_tip();
             // Evaluation only: how far below the section's top the apex really is.
             let true_depth = truth.map_or(f64::NAN, |t| thickness - t.tip_stage_um.z);
+            if true_depth.is_finite() {
+                true_depths.push(true_depth);
+            }
             let (true_um, error) = match truth {
                 Some(t) => {
                     let p = t.tip_robot_um.xy();
@@ -767,7 +836,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         }
         let lift = match (stopped, rig.arm.position()) {
             (Ok(()), Ok(here)) => {
-                match move_z(&mut rig, &mut focus, here.xy(), cut_z, plane_z, cut_focal_z) {
+                match move_z(&mut rig, &mut focus, here.xy(), cut_z, cell_plane_z, cut_focal_z) {
                     Ok(lost) => lost,
                     Err(e) => Some(format!("the tool could not be lifted: {e:#}")),
                 }
@@ -801,6 +870,8 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             "lifted": lifted,
             "path_length_um": cut.length_um,
             "reference_steps": lap,
+            "plane_offset_um": found.map(|z| z - plane_z),
+            "true_depth_um": stats_json(&true_depths),
             "odometry_gated_frames": gated_frames,
             "tracker_restarts_on_odometry": odometry_restarts,
             "path_error_um": image_stats,
@@ -866,7 +937,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         "labels": labels.max_label(),
         "selected": the_plan.selected,
         "refused": the_plan.refused.iter().map(|r| json!({"cell": r.cell, "reason": r.reason.to_string()})).collect::<Vec<_>>(),
-        "cut_depth_um_below_plane": plane_z - cut_z,
+        "cut_depth_um_below_plane": PLANE_ABOVE_SECTION_UM + depth_um,
         "slot": json!({
             "length_um": slot_um,
             "needle_elevation_deg": elevation_deg,

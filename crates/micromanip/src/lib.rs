@@ -43,6 +43,7 @@ pub mod plan_cmd;
 pub mod segment_cmd;
 pub mod sim_cmd;
 pub mod svg_plot;
+pub mod tool_focus;
 pub mod track_cmd;
 
 use std::ffi::OsString;

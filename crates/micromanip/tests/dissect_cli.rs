@@ -49,6 +49,10 @@ fn dissects_one_cell_on_the_tissue_scene() {
     let mean = cell["path_error_um"]["mean"].as_f64().unwrap();
     assert!(mean < 0.2, "path error mean {mean} µm");
     assert_eq!(report["success_rate"], 1.0);
+    // The focal sweep before the cut puts the apex at the commanded 1.5 µm on average
+    // (simulator truth; the tilt along the path spreads it).
+    let depth = cell["true_depth_um"]["mean"].as_f64().unwrap();
+    assert!((depth - 1.5).abs() < 0.75, "true depth {depth} µm");
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(
         html.contains("<svg") && html.contains("overlay.png"),
