@@ -560,7 +560,8 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         let mut lost = None;
         for attempt in 0..2 {
             let here = or_abort!(rig.arm.position(), cell, abort, 'cuts);
-            let focal_here = plane_focal_z + (here.z - plane_z);
+            // Where the focal plane is (it followed the tool, from the last cut's own plane height).
+            let focal_here = or_abort!(focus.z_um(), cell, abort, 'cuts);
             lost = match or_abort!(move_z(&mut rig, &mut focus, here.xy(), here.z, transit_z, focal_here), cell, abort, 'cuts)
             {
                 Some(reason) => Some(reason),
@@ -581,7 +582,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             }
             eprintln!("cell {cell}: {reason}; lifting and finding the tip again");
             let here = or_abort!(rig.arm.position(), cell, abort, 'cuts);
-            let focal_here = plane_focal_z + (here.z - plane_z);
+            let focal_here = or_abort!(focus.z_um(), cell, abort, 'cuts);
             if here.z < transit_z {
                 // The tracker is lost: the lift is blind, at the focus drive's pace.
                 let _ = move_z(&mut rig, &mut focus, here.xy(), here.z, transit_z, focal_here);
