@@ -61,6 +61,9 @@
 //! (89.8 %), 1 damaged, 2 not freed, 3 runs stopped safely on a lost tip (their remaining
 //! cells count as failures); true depth per cell 1.16–2.67 µm (mean 1.88: the sweep's peak
 //! sits a little low); path error mean 0.142 µm. At 640x512 nothing changed: 34/36 (94.4 %).
+//! A later fix carries the focal plane over from the cut into the transit (it restarted from
+//! the calibration plane's height and lost the tip): seeds 4, 14, 15 then cut 3/3 intact (2,
+//! 1, 2 before); the whole 20-seed run has not been repeated with it.
 //!
 //! ## Following
 //! Every frame: the tracker's tip (the NCC measurement, else the Kalman estimate), px →
