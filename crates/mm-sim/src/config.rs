@@ -852,7 +852,8 @@ impl SimConfig {
     }
 }
 
-fn as_f64(v: &toml::Value) -> Option<f64> {
+/// A TOML number (integer or float) as f64.
+pub(crate) fn as_f64(v: &toml::Value) -> Option<f64> {
     match v {
         toml::Value::Float(f) => Some(*f),
         toml::Value::Integer(i) => Some(*i as f64),
@@ -860,7 +861,8 @@ fn as_f64(v: &toml::Value) -> Option<f64> {
     }
 }
 
-fn lookup<'a>(table: &'a toml::Table, dotted: &str) -> Option<&'a toml::Value> {
+/// The value at a dotted key (`camera.width_px`).
+pub(crate) fn lookup<'a>(table: &'a toml::Table, dotted: &str) -> Option<&'a toml::Value> {
     let mut parts = dotted.split('.');
     let mut value = table.get(parts.next()?)?;
     for part in parts {
@@ -882,7 +884,13 @@ fn type_name(v: &toml::Value) -> &'static str {
 }
 
 /// Lays `user` over `base`, refusing keys `base` lacks and values of another type.
-fn merge_checked(base: &mut toml::Table, user: &toml::Table, prefix: &str) -> Result<(), ConfigError> {
+/// Lays `user` over `base`, refusing keys `base` lacks and values of another type, so errors
+/// carry the dotted key (serde's own messages name only the last part).
+pub(crate) fn merge_checked(
+    base: &mut toml::Table,
+    user: &toml::Table,
+    prefix: &str,
+) -> Result<(), ConfigError> {
     for (name, value) in user {
         let dotted = if prefix.is_empty() {
             name.clone()

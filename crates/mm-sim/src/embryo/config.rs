@@ -306,7 +306,7 @@ impl EmbryoConfig {
             path: PathBuf::new(),
         })?;
         let mut merged = Self::default().to_table();
-        super::validate::merge_checked(&mut merged, &user, "")?;
+        crate::config::merge_checked(&mut merged, &user, "")?;
         let config: Self = toml::Value::Table(merged)
             .try_into()
             .map_err(|e: toml::de::Error| ConfigError::Invalid {
@@ -353,8 +353,8 @@ impl EmbryoConfig {
 
 #[cfg(test)]
 mod tests {
-    use super::super::validate::lookup;
     use super::*;
+    use crate::config::lookup;
 
     #[test]
     fn default_is_valid_and_round_trips() {

@@ -6,6 +6,7 @@
 use super::config::{EmbryoConfig, DRAW_CLAMP_SD, EMBRYO_KEYS};
 use super::shape::{depth_um, ALPHA_MAX_DEG, ALPHA_MIN_DEG, MAX_DISPLACEMENT_UM};
 use crate::config::ConfigError;
+use crate::config::{as_f64, lookup};
 
 impl EmbryoConfig {
     /// Checks every range and every cross-key rule; errors name the key and its value.
@@ -169,92 +170,6 @@ const VIEW_MARGIN_PX: f64 = 8.0;
 const MAX_DEPTH_FRACTION: f64 = 0.7;
 /// Displacement step of the law check.
 const LAW_CHECK_STEP_UM: f64 = 10.0;
-
-pub(super) fn as_f64(v: &toml::Value) -> Option<f64> {
-    match v {
-        toml::Value::Float(f) => Some(*f),
-        toml::Value::Integer(i) => Some(*i as f64),
-        _ => None,
-    }
-}
-
-pub(super) fn lookup<'a>(table: &'a toml::Table, dotted: &str) -> Option<&'a toml::Value> {
-    let mut parts = dotted.split('.');
-    let mut value = table.get(parts.next()?)?;
-    for part in parts {
-        value = value.as_table()?.get(part)?;
-    }
-    Some(value)
-}
-
-fn type_name(v: &toml::Value) -> &'static str {
-    match v {
-        toml::Value::String(_) => "a string",
-        toml::Value::Integer(_) => "an integer",
-        toml::Value::Float(_) => "a number",
-        toml::Value::Boolean(_) => "true or false",
-        toml::Value::Datetime(_) => "a date",
-        toml::Value::Array(_) => "an array",
-        toml::Value::Table(_) => "a table",
-    }
-}
-
-/// Lays `user` over `base`, refusing keys `base` lacks and values of another type, so errors
-/// carry the dotted key (serde's own messages name only the last part).
-pub(super) fn merge_checked(
-    base: &mut toml::Table,
-    user: &toml::Table,
-    prefix: &str,
-) -> Result<(), ConfigError> {
-    for (name, value) in user {
-        let dotted = if prefix.is_empty() {
-            name.clone()
-        } else {
-            format!("{prefix}.{name}")
-        };
-        let Some(slot) = base.get_mut(name) else {
-            let mut allowed: Vec<&str> = base.keys().map(String::as_str).collect();
-            allowed.sort_unstable();
-            return Err(ConfigError::UnknownKey {
-                key: dotted,
-                section: if prefix.is_empty() {
-                    "top level".into()
-                } else {
-                    prefix.to_string()
-                },
-                allowed: allowed.join(", "),
-            });
-        };
-        let wrong_type = |expected: String| ConfigError::WrongType {
-            key: dotted.clone(),
-            value: value.to_string(),
-            expected,
-        };
-        match (&mut *slot, value) {
-            (toml::Value::Table(inner), toml::Value::Table(user_inner)) => {
-                merge_checked(inner, user_inner, &dotted)?
-            }
-            (toml::Value::Float(f), toml::Value::Integer(i)) => *f = *i as f64,
-            (toml::Value::Array(items), toml::Value::Array(user_items)) => {
-                if items.len() != user_items.len() || user_items.iter().any(|v| as_f64(v).is_none()) {
-                    return Err(wrong_type(format!("an array of {} numbers", items.len())));
-                }
-                *items = user_items
-                    .iter()
-                    .filter_map(as_f64)
-                    .map(toml::Value::Float)
-                    .collect();
-            }
-            (slot_value, user_value)
-                if std::mem::discriminant(slot_value) == std::mem::discriminant(user_value) =>
-            {
-                *slot_value = user_value.clone();
-            }
-            (slot_value, _) => return Err(wrong_type(type_name(slot_value).to_string())),
-        }
-    }
-    Ok(())
-}
 
 #[cfg(test)]
 mod tests {
