@@ -16,26 +16,7 @@ use common::{micromanip, stderr, write};
 
 #[test]
 fn dissects_one_cell_on_the_tissue_scene() {
-    let dir = tempfile::tempdir().unwrap();
-    let config = write(
-        dir.path(),
-        "small.toml",
-        "[camera]\nwidth_px = 640\nheight_px = 512\n",
-    );
-    let out = dir.path().join("dissect");
-    let o = micromanip(&[
-        "dissect",
-        "--sim",
-        "tissue",
-        "--seed",
-        "7",
-        "--config",
-        &config,
-        "--max-cells",
-        "1",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let (_dir, out, o) = one_cell(&[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
@@ -73,8 +54,9 @@ fn refuses_a_scene_without_a_section() {
     assert!(stderr(&o).contains("no section"), "{}", stderr(&o));
 }
 
-/// Runs one cut on seed 7 with a simulator disturbance; returns the exit status, stderr, report.
-fn disturbed(flag: &str, value: &str) -> (bool, String, serde_json::Value, String) {
+/// Runs `dissect` on seed 7 at 640x512 for one cell with `extra` arguments; the folder (kept
+/// alive by the returned guard), the run folder and the process output.
+fn one_cell(extra: &[&str]) -> (tempfile::TempDir, std::path::PathBuf, std::process::Output) {
     let dir = tempfile::tempdir().unwrap();
     let config = write(
         dir.path(),
@@ -82,7 +64,7 @@ fn disturbed(flag: &str, value: &str) -> (bool, String, serde_json::Value, Strin
         "[camera]\nwidth_px = 640\nheight_px = 512\n",
     );
     let out = dir.path().join("dissect");
-    let o = micromanip(&[
+    let mut args = vec![
         "dissect",
         "--sim",
         "tissue",
@@ -92,11 +74,16 @@ fn disturbed(flag: &str, value: &str) -> (bool, String, serde_json::Value, Strin
         &config,
         "--max-cells",
         "1",
-        flag,
-        value,
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    args.extend(["--out", out.to_str().unwrap()]);
+    let o = micromanip(&args);
+    (dir, out, o)
+}
+
+/// Runs one cut on seed 7 with a simulator disturbance; returns the exit status, stderr, report.
+fn disturbed(flag: &str, value: &str) -> (bool, String, serde_json::Value, String) {
+    let (_dir, out, o) = one_cell(&[flag, value]);
     let report = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
     (o.status.success(), stderr(&o), report, trace)
