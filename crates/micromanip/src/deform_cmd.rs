@@ -38,9 +38,6 @@ use crate::svg_plot::{plot, Series, Style, PALETTE};
 const APPROACH_UM: [f64; 2] = [-100.0, -50.0];
 /// Embryo radii searched, µm (zebrafish, with chorion).
 const RADIUS_RANGE_UM: [f64; 2] = [180.0, 480.0];
-/// From this displacement on the dimple is deep enough (≥ 1.5 px at 4 µm/px) for its angle to
-/// be measured within the 2°; the accuracy is reported from here and over all frames.
-const RESOLVED_FROM_UM: f64 = 20.0;
 /// Progress line every this many frames.
 const PROGRESS_EVERY: usize = 20;
 
@@ -414,11 +411,6 @@ pub fn run(args: &DeformArgs) -> Result<()> {
         .iter()
         .filter_map(|r| r.result.alpha_deg().zip(r.true_alpha).map(|(a, t)| (a - t).abs()))
         .collect();
-    let resolved_errors: Vec<f64> = rows
-        .iter()
-        .filter(|r| r.result.d_um >= RESOLVED_FROM_UM)
-        .filter_map(|r| r.result.alpha_deg().zip(r.true_alpha).map(|(a, t)| (a - t).abs()))
-        .collect();
     let contour_errors: Vec<f64> = rows.iter().filter_map(|r| r.contour_error_px).collect();
     let contact_frames = rows.iter().filter(|r| r.true_alpha.is_some()).count();
     let total_ms: Vec<f64> = rows
@@ -457,7 +449,7 @@ pub fn run(args: &DeformArgs) -> Result<()> {
         "accuracy": if truths.is_empty() { Value::Null } else { json!({
             "contact_frames": contact_frames,
             "alpha_abs_error_deg": {"mean": mean(alpha_errors.iter().copied()), "max": max_abs(&alpha_errors), "count": alpha_errors.len()},
-            "alpha_abs_error_deg_from_20um": {"mean": mean(resolved_errors.iter().copied()), "max": max_abs(&resolved_errors), "count": resolved_errors.len()},
+            "alpha_within_2deg_fraction": alpha_errors.iter().filter(|e| **e <= 2.0).count() as f64 / alpha_errors.len().max(1) as f64,
             "contour_error_px": {"mean": mean(contour_errors.iter().copied()), "max": max_abs(&contour_errors), "count": contour_errors.len()},
         })},
         "regression_eq2": eq2.as_ref().map(regression_json),
@@ -565,10 +557,15 @@ pub fn run(args: &DeformArgs) -> Result<()> {
             &["measure", "mean", "max", "frames"],
             &[
                 row("|α − α_true| (°), every contact frame", "alpha_abs_error_deg"),
-                row("|α − α_true| (°), d ≥ 20 µm", "alpha_abs_error_deg_from_20um"),
                 row("contour to true membrane (px)", "contour_error_px"),
             ],
         );
+        if let Some(f) = acc["alpha_within_2deg_fraction"].as_f64() {
+            page = page.paragraph(&format!(
+                "{:.1} % of contact frames within 2° of the true α.",
+                100.0 * f
+            ));
+        }
     }
     for (title, r) in [
         ("Regression (a): ln α on d², d, r (eq. 3)", &eq3),

@@ -9,25 +9,23 @@
 //! point gives `180° + 2 asin(w/r)`, a V-shaped dimple its opening angle.
 //!
 //! The paper fits a quadratic to the control points of the contact area and takes its
-//! tangents at the pipette edges. Here, on each side, the free-membrane control points at
-//! `skip_px ≤ |p − E| ≤ fit_length_px` from the edge point `E` are fitted, in the frame of
-//! the chord from `E` to the farthest of them, by a polynomial through `E` of `degree` (the
-//! default 1: a line anchored at the edge over 2–18 px; 2 is the paper's quadratic), and the
-//! ray is `chord + slope·normal`. Anchoring pins the extrapolation to the edge, which the
-//! membrane passes through; without it the tangent at the end of a fitted arc is several
-//! times noisier. On the simulator (straight walls for 20 px from the edge) the line is
-//! within 2° on every frame from d = 20 µm; the quadratic over 5–20 px was 3–4° off at the
-//! worst frames, its curvature term soaking up noise. A line cannot follow a curved membrane,
-//! though: at first contact (d = 0, 10 µm), where the membrane is still nearly the circle, it
-//! overestimates α by 3–15°. Skipping the first pixels keeps out the corner, where the rim
-//! merges with the pipette wall.
+//! tangents at the pipette edges. Here, on each side, the free-membrane points at
+//! `skip_px ≤ |p − E| ≤ fit_length_px` from the contour's crossing `E` are fitted by a
+//! circle (a line when the membrane is straight), and the ray is the circle's tangent where
+//! it crosses the edge line. The circle is the quadratic's own aim, made exact: a parabola
+//! through a shoulder of radius 35 px over 50 px of membrane is off it by pixels, and a
+//! shorter window is noisier. The fit minimises the algebraic distance
+//! `κ/2·|p − p₀|² − n·(p − p₀)` (≈ the signed distance, and the line's when `κ = 0`) over the
+//! point `p₀` near `E`, the direction and the curvature, by Gauss–Newton from the fit that
+//! passes through `E`; points off by more than [`OUTLIER_SIGMAS`] robust standard deviations
+//! are then dropped and the fit repeated. Nothing is pinned to `E` or to the pipette's
+//! corner: the contour's points lie a fraction of a pixel inside the membrane's centre line
+//! (the rim's intensity minimum), and an anchor there would turn the tangent by degrees.
+//! Skipping the first pixels keeps out the corner, where the rim merges with the pipette.
 //!
-//! When the membrane crosses the edge line within `corner_snap_px` of the end face, `E` is
-//! the pipette's corner `(tip_x, axis ∓ w)` (the membrane is pressed on the face). The rim
-//! found in the image (the intensity minimum) lies `rim_inset_px` inside the membrane's
-//! centre line: blur pulls a dark line towards the darker interior. That offset is constant
-//! along the membrane, so it does not turn a tangent, but against the exact corner it would:
-//! the anchor is moved inwards by the same amount.
+//! On the simulator (`mm_sim::embryo`, whose free membrane is a circular arc) the fit is
+//! exact on the true contour; on the tracked contour the error is measured in
+//! `tests/accuracy_on_sim.rs`.
 
 use std::f64::consts::TAU;
 
@@ -42,24 +40,13 @@ pub struct DimpleParams {
     pub skip_px: f64,
     /// Free-membrane points up to this far from the edge point are fitted, px.
     pub fit_length_px: f64,
-    /// A crossing this close to the end face, with contour vertices on the face next to the
-    /// corner, is the pipette's corner, px.
-    pub corner_snap_px: f64,
-    /// Degree of the polynomial anchored at the edge (1 to 3).
-    pub degree: usize,
-    /// How far inside the membrane's centre line the contour's points lie, px (see the
-    /// module docs; 0.2 px measured on the simulator's rendering at 4 µm/px).
-    pub rim_inset_px: f64,
 }
 
 impl Default for DimpleParams {
     fn default() -> Self {
         Self {
-            skip_px: 2.0,
-            fit_length_px: 18.0,
-            corner_snap_px: 3.0,
-            degree: 1,
-            rim_inset_px: 0.2,
+            skip_px: 4.0,
+            fit_length_px: 50.0,
         }
     }
 }
@@ -71,12 +58,9 @@ impl DimpleParams {
         check_range(
             "dimple.fit_length_px",
             self.fit_length_px,
-            self.skip_px + 1.0,
+            self.skip_px + 2.0,
             1e4,
-        )?;
-        check_range("dimple.corner_snap_px", self.corner_snap_px, 0.0, 1e3)?;
-        check_range("dimple.degree", self.degree as f64, 1.0, MAX_DEGREE as f64)?;
-        check_range("dimple.rim_inset_px", self.rim_inset_px, -10.0, 10.0)
+        )
     }
 }
 
@@ -85,7 +69,7 @@ impl DimpleParams {
 pub struct DimpleAngle {
     /// α, degrees (the paper's unit).
     pub alpha_deg: f64,
-    /// Edge point on `y = axis − w`.
+    /// Edge point on `y = axis − w` (where the fitted membrane crosses it).
     pub upper_edge_px: Point2<Px>,
     /// Edge point on `y = axis + w`.
     pub lower_edge_px: Point2<Px>,
@@ -95,49 +79,169 @@ pub struct DimpleAngle {
     pub lower_ray: [f64; 2],
 }
 
-/// Fewest free-membrane points a quadratic is fitted to.
-const MIN_FIT_POINTS: usize = 3;
-/// A vertex this close to the end face's x lies on it, px.
-const ON_FACE_PX: f64 = 0.25;
-/// Highest degree of the anchored polynomial.
-const MAX_DEGREE: usize = 3;
+/// Fewest free-membrane points a side is fitted to.
+const MIN_FIT_POINTS: usize = 6;
+/// Points whose residual exceeds this many robust standard deviations are dropped.
+pub const OUTLIER_SIGMAS: f64 = 3.0;
+/// Gauss–Newton iterations of the first fit and of the refit.
+const ITERATIONS: usize = 6;
 
-/// Solves the `degree × degree` normal equations in place (Gaussian elimination with partial
-/// pivoting) and returns the first unknown, the slope; `None` when singular.
-fn solve_small(
-    m: &mut [[f64; MAX_DEGREE]; MAX_DEGREE],
-    b: &mut [f64; MAX_DEGREE],
-    degree: usize,
-) -> Option<f64> {
-    let scale = (0..degree).map(|i| m[i][i].abs()).fold(0.0, f64::max);
-    for col in 0..degree {
-        let pivot = (col..degree).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))?;
-        let size = m[pivot][col].abs();
-        if size.is_nan() || size <= 1e-14 * scale {
-            return None;
-        }
-        m.swap(col, pivot);
-        b.swap(col, pivot);
-        for row in col + 1..degree {
-            let f = m[row][col] / m[col][col];
-            let pivot_row = m[col];
-            for (x, p) in m[row][col..degree].iter_mut().zip(&pivot_row[col..degree]) {
-                *x -= f * p;
-            }
-            b[row] -= f * b[col];
-        }
-    }
-    let mut x = [0.0; MAX_DEGREE];
-    for row in (0..degree).rev() {
-        let tail: f64 = (row + 1..degree).map(|c| m[row][c] * x[c]).sum();
-        x[row] = (b[row] - tail) / m[row][row];
-    }
-    Some(x[0])
+/// Reused buffers of the fit.
+#[derive(Clone, Debug, Default)]
+pub struct DimpleFitter {
+    /// Fitted points in the chord frame.
+    points: Vec<[f64; 2]>,
+    /// Absolute residuals, for the robust scale.
+    residuals: Vec<f64>,
 }
 
-/// Measures α on the closed `contour` (either orientation) against a pipette from the right
-/// with axis `axis_y_px`, outer radius `half_width_px` and tip at `tip_x_px`. `None` when the
-/// contour does not cross both edge lines or has too few free points near them.
+impl DimpleFitter {
+    /// Empty buffers.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Measures α on the closed `contour` (either orientation) against a pipette from the
+    /// right with axis `axis_y_px`, outer radius `half_width_px` and tip at `tip_x_px`.
+    /// `None` when the contour does not cross both edge lines or has too few free points near
+    /// them.
+    pub fn measure(
+        &mut self,
+        contour: &[Point2<Px>],
+        axis_y_px: f64,
+        half_width_px: f64,
+        tip_x_px: f64,
+        params: &DimpleParams,
+    ) -> Option<DimpleAngle> {
+        let (upper_edge, upper_ray) =
+            self.edge_ray(contour, axis_y_px - half_width_px, -1.0, tip_x_px, params)?;
+        let (lower_edge, lower_ray) =
+            self.edge_ray(contour, axis_y_px + half_width_px, 1.0, tip_x_px, params)?;
+        // Angles counter-clockwise as displayed (image y points down).
+        let angle = |v: [f64; 2]| (-v[1]).atan2(v[0]);
+        Some(DimpleAngle {
+            alpha_deg: (angle(upper_ray) - angle(lower_ray)).rem_euclid(TAU).to_degrees(),
+            upper_edge_px: upper_edge,
+            lower_edge_px: lower_edge,
+            upper_ray,
+            lower_ray,
+        })
+    }
+
+    /// The edge point on `y = line_y` and the free membrane's unit ray there; `outside` is
+    /// the sign of `y − line_y` on the free side.
+    fn edge_ray(
+        &mut self,
+        contour: &[Point2<Px>],
+        line_y: f64,
+        outside: f64,
+        tip_x: f64,
+        params: &DimpleParams,
+    ) -> Option<(Point2<Px>, [f64; 2])> {
+        let n = contour.len();
+        if n < 3 {
+            return None;
+        }
+        let (i, crossing) = crossing_nearest(contour, line_y, tip_x)?;
+        // The segment's start is off the line: on the free side, walk backwards; else forwards.
+        let (start, step) = if (contour[i].y - line_y) * outside > 0.0 {
+            (i, n - 1)
+        } else {
+            ((i + 1) % n, 1)
+        };
+        // The free-membrane points within the fit range, in walking order; the chord frame
+        // runs from the crossing to the farthest of them.
+        let in_range = |p: Point2<Px>| {
+            let r = p.distance(&crossing);
+            r >= params.skip_px && r <= params.fit_length_px
+        };
+        let mut far: Option<Point2<Px>> = None;
+        let (mut walked, mut prev, mut k) = (0.0, crossing, start);
+        let mut last = start;
+        for _ in 0..n {
+            let p = contour[k];
+            walked += p.distance(&prev);
+            prev = p;
+            if walked > 2.0 * params.fit_length_px {
+                break;
+            }
+            if in_range(p) {
+                far = Some(p);
+            }
+            last = k;
+            k = (k + step) % n;
+        }
+        let far = far?;
+        let (cx, cy) = (far.x - crossing.x, far.y - crossing.y);
+        let len = cx.hypot(cy);
+        if !(len > 0.0 && len.is_finite()) {
+            return None;
+        }
+        let chord = [cx / len, cy / len];
+        // The perpendicular completing the frame; the fitted curvature carries the turn's sign.
+        let normal = [-chord[1], chord[0]];
+        self.points.clear();
+        let mut k = start;
+        loop {
+            let p = contour[k];
+            if in_range(p) {
+                let (dx, dy) = (p.x - crossing.x, p.y - crossing.y);
+                self.points
+                    .push([dx * chord[0] + dy * chord[1], dx * normal[0] + dy * normal[1]]);
+            }
+            if k == last {
+                break;
+            }
+            k = (k + step) % n;
+        }
+        if self.points.len() < MIN_FIT_POINTS {
+            return None;
+        }
+        let mut fit = anchored_start(&self.points)?;
+        fit = gauss_newton(&self.points, fit, ITERATIONS)?;
+        if self.drop_outliers(&fit) {
+            fit = gauss_newton(&self.points, fit, ITERATIONS)?;
+        }
+        // Where the fitted membrane crosses the edge line: in the chord frame the line is
+        // `u·chord_y + v·normal_y = line_y − crossing.y = 0`.
+        let s = fit.crossing_arc(chord[1], normal[1])?;
+        let (pu, pv) = fit.point(s);
+        let heading = fit.theta + fit.kappa * s;
+        // The same curve traversed backwards fits as well: the ray leaves the pipette (+u).
+        let (hu, hv) = if heading.cos() >= 0.0 {
+            (heading.cos(), heading.sin())
+        } else {
+            (-heading.cos(), -heading.sin())
+        };
+        let ray = [hu * chord[0] + hv * normal[0], hu * chord[1] + hv * normal[1]];
+        let edge = Point2::new(
+            crossing.x + pu * chord[0] + pv * normal[0],
+            crossing.y + pu * chord[1] + pv * normal[1],
+        );
+        let norm = ray[0].hypot(ray[1]);
+        (norm > 0.0 && edge.x.is_finite() && edge.y.is_finite())
+            .then(|| (edge, [ray[0] / norm, ray[1] / norm]))
+    }
+
+    /// Drops the points off the fit by more than [`OUTLIER_SIGMAS`] robust standard
+    /// deviations (1.4826 × the median absolute residual); whether any went.
+    fn drop_outliers(&mut self, fit: &ArcFit) -> bool {
+        self.residuals.clear();
+        self.residuals
+            .extend(self.points.iter().map(|p| fit.residual(*p).abs()));
+        let mid = self.residuals.len() / 2;
+        let (_, median, _) = self.residuals.select_nth_unstable_by(mid, f64::total_cmp);
+        let limit = OUTLIER_SIGMAS * 1.4826 * *median;
+        if limit.is_nan() || limit <= 0.0 {
+            return false;
+        }
+        let before = self.points.len();
+        self.points.retain(|p| fit.residual(*p).abs() <= limit);
+        self.points.len() < before && self.points.len() >= MIN_FIT_POINTS
+    }
+}
+
+/// [`DimpleFitter::measure`] with fresh buffers.
 pub fn dimple_angle(
     contour: &[Point2<Px>],
     axis_y_px: f64,
@@ -145,32 +249,13 @@ pub fn dimple_angle(
     tip_x_px: f64,
     params: &DimpleParams,
 ) -> Option<DimpleAngle> {
-    let (upper_edge, upper_ray) = edge_ray(contour, axis_y_px - half_width_px, -1.0, tip_x_px, params)?;
-    let (lower_edge, lower_ray) = edge_ray(contour, axis_y_px + half_width_px, 1.0, tip_x_px, params)?;
-    // Angles counter-clockwise as displayed (image y points down).
-    let angle = |v: [f64; 2]| (-v[1]).atan2(v[0]);
-    Some(DimpleAngle {
-        alpha_deg: (angle(upper_ray) - angle(lower_ray)).rem_euclid(TAU).to_degrees(),
-        upper_edge_px: upper_edge,
-        lower_edge_px: lower_edge,
-        upper_ray,
-        lower_ray,
-    })
+    DimpleFitter::new().measure(contour, axis_y_px, half_width_px, tip_x_px, params)
 }
 
-/// The edge point on `y = line_y` nearest `tip_x` and the free membrane's unit ray there;
-/// `outside` is the sign of `y − line_y` on the free side.
-fn edge_ray(
-    contour: &[Point2<Px>],
-    line_y: f64,
-    outside: f64,
-    tip_x: f64,
-    params: &DimpleParams,
-) -> Option<(Point2<Px>, [f64; 2])> {
+/// The segment whose crossing of `y = line_y` lies nearest `tip_x`: its start index and the
+/// crossing.
+fn crossing_nearest(contour: &[Point2<Px>], line_y: f64, tip_x: f64) -> Option<(usize, Point2<Px>)> {
     let n = contour.len();
-    if n < 3 {
-        return None;
-    }
     let mut best: Option<(usize, f64)> = None;
     for i in 0..n {
         let (a, b) = (contour[i], contour[(i + 1) % n]);
@@ -184,94 +269,168 @@ fn edge_ray(
             best = Some((i, x));
         }
     }
-    let (i, x) = best?;
-    let crossing = Point2::new(x, line_y);
-    // Pressed on the face: a vertex lies on the end face within the snap distance of the corner.
-    let on_face = contour.iter().any(|p| {
-        (p.x - tip_x).abs() < ON_FACE_PX
-            && (p.y - line_y).abs() <= params.corner_snap_px
-            && (p.y - line_y) * outside <= 0.0
-    });
-    let edge = if on_face && (x - tip_x).abs() <= params.corner_snap_px {
-        Point2::new(tip_x, line_y)
-    } else {
-        crossing
-    };
-    // The segment's start is off the line: on the free side, walk backwards; else forwards.
-    let (start, step) = if (contour[i].y - line_y) * outside > 0.0 {
-        (i, n - 1)
-    } else {
-        ((i + 1) % n, 1)
-    };
-    // The free-membrane points within the fit range, in walking order.
-    let (mut first, mut last, mut count) = (None, None, 0usize);
-    let (mut walked, mut prev, mut k) = (0.0, crossing, start);
-    for _ in 0..n {
-        let p = contour[k];
-        walked += p.distance(&prev);
-        prev = p;
-        let r = p.distance(&edge);
-        if walked > 2.0 * params.fit_length_px {
-            break;
+    best.map(|(i, x)| (i, Point2::new(x, line_y)))
+}
+
+/// A circle (or line, `kappa = 0`) in the chord frame: through `(0, c)` with heading `theta`
+/// from +u and signed curvature `kappa` (positive turning towards +v).
+#[derive(Clone, Copy, Debug)]
+struct ArcFit {
+    c: f64,
+    theta: f64,
+    kappa: f64,
+}
+
+impl ArcFit {
+    /// `κ/2·|p − p₀|² − n·(p − p₀)`, `n` the left normal of the heading.
+    fn residual(&self, p: [f64; 2]) -> f64 {
+        let (du, dv) = (p[0], p[1] - self.c);
+        let (s, co) = self.theta.sin_cos();
+        0.5 * self.kappa * (du * du + dv * dv) - (-s * du + co * dv)
+    }
+
+    /// The point `s` along the arc from `(0, c)`.
+    fn point(&self, s: f64) -> (f64, f64) {
+        let (st, ct) = self.theta.sin_cos();
+        let x = self.kappa * s;
+        // sin(x)/x and (1 − cos x)/x, stable near 0.
+        let (sinc, cosc) = if x.abs() < 1e-6 {
+            (1.0 - x * x / 6.0, x / 2.0)
+        } else {
+            (x.sin() / x, (1.0 - x.cos()) / x)
+        };
+        let (a, b) = (s * sinc, s * cosc);
+        (a * ct - b * st, self.c + a * st + b * ct)
+    }
+
+    /// Arc length from `(0, c)` to where the arc crosses `u·gu + v·gv = 0` (the edge line),
+    /// by Newton from 0; `None` when it runs parallel.
+    fn crossing_arc(&self, gu: f64, gv: f64) -> Option<f64> {
+        let mut s = 0.0;
+        for _ in 0..8 {
+            let (u, v) = self.point(s);
+            let f = u * gu + v * gv;
+            let h = self.theta + self.kappa * s;
+            let df = h.cos() * gu + h.sin() * gv;
+            if df.abs() < 1e-9 {
+                return None;
+            }
+            let next = s - f / df;
+            if (next - s).abs() < 1e-12 {
+                return Some(next);
+            }
+            s = next;
         }
-        if r >= params.skip_px && r <= params.fit_length_px {
-            first.get_or_insert(k);
-            last = Some(k);
-            count += 1;
-        }
-        k = (k + step) % n;
+        s.is_finite().then_some(s)
     }
-    let (first, last) = (first?, last?);
-    if count < MIN_FIT_POINTS {
-        return None;
-    }
-    // Chord frame from the edge to the farthest fitted point; the inward normal points
-    // towards the embryo (away from the pipette on the right, −x).
-    let far = contour[last];
-    let (cx, cy) = (far.x - edge.x, far.y - edge.y);
-    let len = cx.hypot(cy);
-    if !(len > 0.0 && len.is_finite()) {
-        return None;
-    }
-    let chord = [cx / len, cy / len];
-    let normal = if -chord[1] < 0.0 {
-        [-chord[1], chord[0]]
-    } else {
-        [chord[1], -chord[0]]
-    };
-    let anchor = Point2::<Px>::new(
-        edge.x + params.rim_inset_px * normal[0],
-        edge.y + params.rim_inset_px * normal[1],
-    );
-    // Least squares of v = a·u + b·u² (+ c·u³): normal equations.
-    let degree = params.degree.clamp(1, MAX_DEGREE);
-    let mut ata = [[0.0f64; MAX_DEGREE]; MAX_DEGREE];
-    let mut atv = [0.0f64; MAX_DEGREE];
-    let mut k = first;
-    loop {
-        let p = contour[k];
-        let r = p.distance(&edge);
-        if r >= params.skip_px && r <= params.fit_length_px {
-            let (dx, dy) = (p.x - anchor.x, p.y - anchor.y);
-            let u = dx * chord[0] + dy * chord[1];
-            let v = dx * normal[0] + dy * normal[1];
-            let basis = [u, u * u, u * u * u];
-            for row in 0..degree {
-                for col in 0..degree {
-                    ata[row][col] += basis[row] * basis[col];
-                }
-                atv[row] += basis[row] * v;
+}
+
+/// The circle through the origin (the crossing) that fits the points algebraically:
+/// `a·(u² + v²) + D·u + E·v = 0` with `D² + E² = 1`, the smallest eigenvector once `a` is
+/// eliminated. A start for [`gauss_newton`].
+fn anchored_start(points: &[[f64; 2]]) -> Option<ArcFit> {
+    let mut m = [[0.0f64; 3]; 3];
+    for p in points {
+        let z = [p[0] * p[0] + p[1] * p[1], p[0], p[1]];
+        for (row, zr) in m.iter_mut().zip(z) {
+            for (x, zc) in row.iter_mut().zip(z) {
+                *x += zr * zc;
             }
         }
-        if k == last {
+    }
+    if m[0][0] <= 0.0 {
+        return None;
+    }
+    let (p, q, t) = (
+        m[1][1] - m[0][1] * m[0][1] / m[0][0],
+        m[1][2] - m[0][1] * m[0][2] / m[0][0],
+        m[2][2] - m[0][2] * m[0][2] / m[0][0],
+    );
+    let lambda = 0.5 * (p + t) - (0.25 * (p - t) * (p - t) + q * q).sqrt();
+    let (d, e) = if q.abs() > 1e-12 * (p.abs() + t.abs()) {
+        (q, lambda - p)
+    } else if p < t {
+        (1.0, 0.0)
+    } else {
+        (0.0, 1.0)
+    };
+    let norm = d.hypot(e);
+    let (d, e) = (d / norm, e / norm);
+    let a = -(m[0][1] * d + m[0][2] * e) / m[0][0];
+    // The tangent at the origin is perpendicular to (D, E); the heading points along +u.
+    let heading = [e, -d];
+    // a(u²+v²) + (D, E)·p = 0 is λ·(κ/2·|p|² − n·p) = 0 with n = −λ·(D, E), λ = ±1, and n
+    // the heading's left normal: heading (E, −D) for λ = −1, (−E, D) for λ = 1; κ = 2λa.
+    let (heading, lambda) = if heading[0] >= 0.0 {
+        (heading, -1.0)
+    } else {
+        ([-e, d], 1.0)
+    };
+    let kappa = 2.0 * lambda * a;
+    let fit = ArcFit {
+        c: 0.0,
+        theta: heading[1].atan2(heading[0]),
+        kappa,
+    };
+    (fit.theta.is_finite() && fit.kappa.is_finite()).then_some(fit)
+}
+
+/// Gauss–Newton on `(c, θ, κ)` minimising the summed squared [`ArcFit::residual`].
+fn gauss_newton(points: &[[f64; 2]], mut fit: ArcFit, iterations: usize) -> Option<ArcFit> {
+    for _ in 0..iterations {
+        let (s, co) = fit.theta.sin_cos();
+        let mut jtj = [[0.0f64; 3]; 3];
+        let mut jtr = [0.0f64; 3];
+        for p in points {
+            let (du, dv) = (p[0], p[1] - fit.c);
+            let r = 0.5 * fit.kappa * (du * du + dv * dv) - (-s * du + co * dv);
+            let j = [-fit.kappa * dv + co, co * du + s * dv, 0.5 * (du * du + dv * dv)];
+            for (row, jr) in jtj.iter_mut().zip(j) {
+                for (x, jc) in row.iter_mut().zip(j) {
+                    *x += jr * jc;
+                }
+            }
+            for (x, jr) in jtr.iter_mut().zip(j) {
+                *x += jr * r;
+            }
+        }
+        let step = solve3(jtj, [-jtr[0], -jtr[1], -jtr[2]])?;
+        fit.c += step[0];
+        fit.theta += step[1];
+        fit.kappa += step[2];
+        if step.iter().all(|x| x.abs() < 1e-12) {
             break;
         }
-        k = (k + step) % n;
     }
-    let a = solve_small(&mut ata, &mut atv, degree)?;
-    let (rx, ry) = (chord[0] + a * normal[0], chord[1] + a * normal[1]);
-    let norm = rx.hypot(ry);
-    (norm > 0.0).then(|| (edge, [rx / norm, ry / norm]))
+    (fit.c.is_finite() && fit.theta.is_finite() && fit.kappa.is_finite()).then_some(fit)
+}
+
+/// Solves a 3×3 system by Gaussian elimination with partial pivoting; `None` when singular.
+fn solve3(mut m: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> {
+    let scale = m.iter().flatten().fold(0.0f64, |a, x| a.max(x.abs()));
+    for col in 0..3 {
+        let pivot = (col..3).max_by(|&a, &c| m[a][col].abs().total_cmp(&m[c][col].abs()))?;
+        let size = m[pivot][col].abs();
+        if size.is_nan() || size <= 1e-14 * scale {
+            return None;
+        }
+        m.swap(col, pivot);
+        b.swap(col, pivot);
+        for row in col + 1..3 {
+            let f = m[row][col] / m[col][col];
+            let pivot_row = m[col];
+            for (x, p) in m[row][col..].iter_mut().zip(&pivot_row[col..]) {
+                *x -= f * p;
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = [0.0; 3];
+    for row in (0..3).rev() {
+        let tail: f64 = (row + 1..3).map(|c| m[row][c] * x[c]).sum();
+        x[row] = (b[row] - tail) / m[row][row];
+    }
+    Some(x)
 }
 
 #[cfg(test)]
@@ -292,30 +451,44 @@ mod tests {
     #[test]
     fn undeformed_circle_gives_180_plus_twice_asin() {
         let (r, w) = (78.2, 12.5);
-        let contour = circle(100.0, 100.0, r, 2.0);
-        // The quadratic follows the circle's curvature; the default line cannot (that is the
-        // error at first contact, d < 20 µm, documented in the module).
-        let exact = DimpleParams {
-            rim_inset_px: 0.0,
-            degree: 2,
-            skip_px: 3.0,
-            fit_length_px: 16.0,
-            ..DimpleParams::default()
-        };
-        let a = dimple_angle(&contour, 100.0, w, 100.0 + r, &exact).unwrap();
+        let contour = circle(100.0, 100.0, r, 0.5);
+        let a = dimple_angle(&contour, 100.0, w, 100.0 + r, &DimpleParams::default()).unwrap();
         let want = 180.0 + 2.0 * (w / r).asin().to_degrees();
-        // The quadratic's bias on a circle of this radius over 3..16 px.
-        assert!((a.alpha_deg - want).abs() < 0.15, "{} vs {want}", a.alpha_deg);
+        // The chords of a 0.5 px polygon lie up to 0.0004 px inside the circle.
+        assert!((a.alpha_deg - want).abs() < 0.01, "{} vs {want}", a.alpha_deg);
         assert!(a.upper_edge_px.y < a.lower_edge_px.y);
+        assert!(
+            (a.upper_edge_px.y - (100.0 - w)).abs() < 1e-9,
+            "{:?}",
+            a.upper_edge_px
+        );
         // Either orientation.
         let mut reversed = contour.clone();
         reversed.reverse();
-        let b = dimple_angle(&reversed, 100.0, w, 100.0 + r, &exact).unwrap();
+        let b = dimple_angle(&reversed, 100.0, w, 100.0 + r, &DimpleParams::default()).unwrap();
         assert!((b.alpha_deg - a.alpha_deg).abs() < 1e-9);
     }
 
     #[test]
-    fn v_dimple_gives_its_opening_angle() {
+    fn an_inset_contour_is_measured_as_the_curve_it_is() {
+        // The rim found in an image lies a fraction of a pixel inside the membrane: a
+        // concentric contour 0.3 px smaller, against the larger circle's pipette, gives its own
+        // angle (nothing is pinned to the pipette's corner).
+        let (r, w) = (78.2, 12.5);
+        let inset = dimple_angle(
+            &circle(100.0, 100.0, r - 0.3, 0.5),
+            100.0,
+            w,
+            100.0 + r,
+            &DimpleParams::default(),
+        );
+        let want = 180.0 + 2.0 * (w / (r - 0.3)).asin().to_degrees();
+        let inset = inset.unwrap().alpha_deg;
+        assert!((inset - want).abs() < 0.01, "{inset} vs {want}");
+    }
+
+    #[test]
+    fn v_dimple_gives_its_opening_angle_and_an_outlier_is_dropped() {
         // Flat face at x = 50 between the edge lines, straight walls at ±30° (α = 60°), closed
         // far to the right.
         let (w, half) = (12.5, 30f64.to_radians());
@@ -328,21 +501,25 @@ mod tests {
                 contour.push(Point2::new(a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1)));
             }
         };
-        let top = (50.0 + 60.0 * half.cos(), 100.0 - w - 60.0 * half.sin());
+        let top = (50.0 + 80.0 * half.cos(), 100.0 - w - 80.0 * half.sin());
         let bottom = (top.0, 200.0 - top.1);
-        push_line((50.0, 100.0 - w), (50.0, 100.0 + w), 2.0);
-        push_line((50.0, 100.0 + w), bottom, 2.0);
-        push_line(bottom, (10.0, bottom.1), 2.0);
-        push_line((10.0, bottom.1), (10.0, top.1), 2.0);
-        push_line((10.0, top.1), top, 2.0);
-        push_line(top, (50.0, 100.0 - w), 2.0);
-        let exact = DimpleParams {
-            rim_inset_px: 0.0,
-            ..DimpleParams::default()
-        };
-        let a = dimple_angle(&contour, 100.0, w, 50.0, &exact).unwrap();
+        push_line((50.0, 100.0 - w), (50.0, 100.0 + w), 1.0);
+        push_line((50.0, 100.0 + w), bottom, 1.0);
+        push_line(bottom, (10.0, bottom.1), 1.0);
+        push_line((10.0, bottom.1), (10.0, top.1), 1.0);
+        push_line((10.0, top.1), top, 1.0);
+        push_line(top, (50.0, 100.0 - w), 1.0);
+        let a = dimple_angle(&contour, 100.0, w, 50.0, &DimpleParams::default()).unwrap();
         assert!((a.alpha_deg - 60.0).abs() < 1e-6, "{}", a.alpha_deg);
         assert!(a.upper_ray[0] > 0.0 && a.upper_ray[1] < 0.0, "{:?}", a.upper_ray);
+        // One wall point 3 px off (a glitch of the contour) is dropped.
+        let glitch = contour
+            .iter()
+            .position(|p| (p.y - (100.0 - w - 10.0)).abs() < 0.5 && p.x > 50.0)
+            .unwrap();
+        contour[glitch].x += 3.0;
+        let b = dimple_angle(&contour, 100.0, w, 50.0, &DimpleParams::default()).unwrap();
+        assert!((b.alpha_deg - 60.0).abs() < 1e-6, "{}", b.alpha_deg);
         assert!(dimple_angle(&contour, 100.0, 200.0, 50.0, &DimpleParams::default()).is_none());
     }
 }

@@ -26,7 +26,8 @@
 //!   tracking) or a [`snake::skimage::SkimageField`] (the same iteration as scikit-image's
 //!   `active_contour`, for comparison).
 //! - [`rim::RimRefiner`]: snake points moved onto the membrane's dark rim, kept off the pipette.
-//! - [`dimple::dimple_angle`]: α from the contour and the pipette.
+//! - [`dimple::DimpleFitter`] (or [`dimple::dimple_angle`] with fresh buffers): α from the
+//!   contour and the pipette, a circle fitted to the free membrane next to each edge.
 //! - [`regress::fit_eq2`], [`regress::fit_eq3`], [`regress::ols`]: the regression with
 //!   standard errors, t and P values (Student t from [`stats`]), `S`, `R²`, adjusted `R²`.
 //! - [`contour`]: area, perimeter, even resampling, distance between contours;

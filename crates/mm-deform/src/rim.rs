@@ -3,10 +3,13 @@
 //! The Snake settles on the edge of the enhanced (binary) embryo, which lies on the outer side
 //! of the dark rim; the true membrane is the rim's centre line. Each point is moved along the
 //! contour's normal to the sub-pixel intensity minimum of the flattened image within
-//! `±search_px` (samples every `step_px`, bilinear; a parabola through the three lowest around
-//! the minimum). No blur first: blurring a dark line next to a darker interior pulls its
-//! minimum inwards (0.4 px with a 5×5 binomial on the simulator's frames, 0.1 px without). A point is left where it is when the minimum is at the end of the
-//! search (no rim there) or not `min_contrast` darker than both ends.
+//! `±search_px` (samples every `step_px`, bilinear; the line through the search's two ends
+//! subtracted, then a parabola through the three lowest around the minimum). No blur first:
+//! blurring a dark line next to a darker interior pulls its minimum inwards (0.4 px with a
+//! 5×5 binomial on the simulator's frames, 0.1 px without), and the sloping background left
+//! in the samples pulls it too, which the subtracted line undoes. A point is left where it is
+//! when the minimum is at the end of the search (no rim there) or not `min_contrast` darker
+//! than both ends.
 //!
 //! Where the pipette's end face presses on the membrane, the rim is hidden against the face:
 //! points at the face, and points in front of it (within `contact_px`) whose search meets
@@ -227,10 +230,28 @@ impl RimRefiner {
         stats
     }
 
-    /// Sub-pixel index of the samples' minimum, when it is an interior, contrasted minimum
-    /// with valid neighbours.
-    fn minimum(&self, params: &RimParams) -> Option<f64> {
-        let s = &self.samples;
+    /// Sub-pixel index of the rim along the search: the minimum of the samples less the line
+    /// through the search's ends, when the raw minimum is `min_contrast` darker than both ends,
+    /// the detrended one as far below their line, interior, with valid neighbours. Across the rim the background slopes
+    /// (darker interior, brighter medium, a dark pipette wall nearby); a dark line on a slope
+    /// has its minimum pulled downhill, by 0.1-0.2 px here, which the line removes.
+    fn minimum(&mut self, params: &RimParams) -> Option<f64> {
+        let s = &mut self.samples;
+        let i0 = s.iter().position(|v| !v.is_nan())?;
+        let i1 = s.iter().rposition(|v| !v.is_nan())?;
+        let (first, last) = (s[i0], s[i1]);
+        let darkest = s
+            .iter()
+            .copied()
+            .filter(|v| !v.is_nan())
+            .fold(f64::INFINITY, f64::min);
+        if first - darkest < params.min_contrast || last - darkest < params.min_contrast || i1 == i0 {
+            return None;
+        }
+        let slope = (last - first) / (i1 - i0) as f64;
+        for (i, v) in s.iter_mut().enumerate() {
+            *v -= first + slope * (i as f64 - i0 as f64);
+        }
         let (mut best, mut at) = (f64::INFINITY, usize::MAX);
         for (i, &v) in s.iter().enumerate() {
             if v < best {
@@ -242,12 +263,8 @@ impl RimRefiner {
             return None;
         }
         let (l, c, r) = (s[at - 1], s[at], s[at + 1]);
-        if l.is_nan() || r.is_nan() {
-            return None;
-        }
-        let first = s.iter().copied().find(|v| !v.is_nan())?;
-        let last = s.iter().rev().copied().find(|v| !v.is_nan())?;
-        if first - c < params.min_contrast || last - c < params.min_contrast {
+        // Contrasted against the ends' line too (the ends are 0 now).
+        if l.is_nan() || r.is_nan() || -c < params.min_contrast {
             return None;
         }
         let curvature = l - 2.0 * c + r;

@@ -16,7 +16,7 @@ use mm_core::{Clock, ImageView, Point2, Px, RealClock, Timestamp};
 
 use crate::config::TrackerConfig;
 use crate::contour::{area, perimeter, resample_closed, vertex_mean};
-use crate::dimple::{dimple_angle, DimpleAngle};
+use crate::dimple::{DimpleAngle, DimpleFitter};
 use crate::enhance::{Enhancer, Roi};
 use crate::error::DeformError;
 use crate::hough::{Circle, HoughCircles};
@@ -137,6 +137,7 @@ pub struct DeformTracker<C: Clock = RealClock> {
     contour: Vec<Point2<Px>>,
     resampled: Vec<Point2<Px>>,
     dense: Vec<Point2<Px>>,
+    dimple: DimpleFitter,
     previous: Option<Shape>,
     frames: u64,
 }
@@ -164,6 +165,7 @@ impl<C: Clock> DeformTracker<C> {
             contour: Vec::new(),
             resampled: Vec::new(),
             dense: Vec::new(),
+            dimple: DimpleFitter::new(),
             previous: None,
             frames: 0,
         })
@@ -420,7 +422,9 @@ impl<C: Clock> DeformTracker<C> {
             &self.config.rim,
             |p| corners.iter().any(|c| c.distance(&p) <= reach),
         );
-        out.dimple = dimple_angle(&self.dense, pose.axis_y_px, w, pose.tip_px.x, &self.config.dimple);
+        out.dimple = self
+            .dimple
+            .measure(&self.dense, pose.axis_y_px, w, pose.tip_px.x, &self.config.dimple);
         if out.dimple.is_none() {
             out.failures.push(DeformError::DimpleUndefined {
                 axis_y_px: pose.axis_y_px,

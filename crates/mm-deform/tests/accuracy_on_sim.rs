@@ -3,11 +3,11 @@
 //! embryos. Ground truth is read here only; the tracker sees the frames and `d`.
 //!
 //! Measured with `cargo test -p mm-deform --profile ci --test accuracy_on_sim -- --nocapture`
-//! (seeds 1-3, default scene): mean contour distance 0.24-0.28 px per run (worst frame
-//! 0.50 px); tip within 0.30 px; dimple angle for d ≥ 20 µm: median |error| 0.57-0.70°,
-//! every frame within 2° (worst 1.72-1.79°, the target), biased by about +0.9°; at
-//! d = 0 and 10 µm, where the dimple is under 1.5 px deep, the error is +10..+15° and
-//! +3..+5° (see `dimple_angle_follows_the_truth`): the target is not met there.
+//! (seeds 1-3, default scene): mean contour distance about 0.25 px per run; tip within 0.30
+//! px; dimple angle over the whole run, d = 0 included: every frame within 2°, median |error|
+//! about 0.35°. The survey over seeds 1-12 (`-- --ignored angle_survey`): 969 of 972 contact
+//! frames within 2° (99.7 %), mean error +0.07°, sd 0.52°, worst 2.15°: the 2° holds
+//! for all but a few frames, which the contour's noise puts just beyond it.
 #![allow(clippy::unwrap_used)]
 
 use std::sync::OnceLock;
@@ -19,9 +19,8 @@ use mm_deform::{DeformTracker, TrackerConfig};
 use mm_sim::embryo::{default_displacements_um, AlphaLaw, EmbryoConfig, EmbryoScene};
 
 const SEEDS: [u64; 3] = [1, 2, 3];
+const SURVEY_SEEDS: std::ops::RangeInclusive<u64> = 1..=12;
 const PRE_CONTACT_UM: [f64; 2] = [-40.0, -20.0];
-/// From here on the simulator's free membrane is resolved by the image (see the angle test).
-const RESOLVED_FROM_UM: f64 = 20.0;
 
 /// One frame's measurement next to its truth.
 #[derive(Debug, Clone)]
@@ -140,50 +139,55 @@ fn no_angle_before_contact() {
     }
 }
 
-/// For d ≥ 30 µm the angle follows the truth; below, the simulator's free membrane turns by
-/// 5-9° within the 4 px next to the pipette edge (its "contact bulge", smaller than the rim is
-/// wide) and the measurement, which sees the membrane from 4 px on, reads high.
+/// The angle follows the truth from first contact to the deepest dimple.
 #[test]
 fn dimple_angle_follows_the_truth() {
     for r in runs() {
-        let errors: Vec<(f64, f64)> = r
-            .frames
-            .iter()
-            .filter(|f| f.d_um >= 0.0)
-            .map(|f| (f.d_um, f.alpha.unwrap() - f.true_alpha.unwrap()))
-            .collect();
-        let resolved: Vec<f64> = errors
-            .iter()
-            .filter(|(d, _)| *d >= RESOLVED_FROM_UM)
-            .map(|(_, e)| e.abs())
-            .collect();
-        let within_2 = resolved.iter().filter(|e| **e <= 2.0).count() as f64 / resolved.len() as f64;
-        let median = percentile(resolved.clone(), 0.5);
-        let worst = resolved.iter().copied().fold(0.0, f64::max);
-        let early: Vec<String> = errors
-            .iter()
-            .take(3)
-            .map(|(d, e)| format!("{d}: {e:+.1}"))
-            .collect();
+        let errors: Vec<f64> = angle_errors(r);
+        let median = percentile(errors.iter().map(|e| e.abs()).collect(), 0.5);
+        let worst = errors.iter().fold(0.0f64, |w, e| w.max(e.abs()));
         eprintln!(
-            "seed {}: |alpha error| for d >= {RESOLVED_FROM_UM} um: median {median:.2} deg, {:.0} % within 2 deg, worst {worst:.2}; d = {}",
+            "seed {}: |alpha error| over {} contact frames: median {median:.2} deg, worst {worst:.2}",
             r.seed,
-            100.0 * within_2,
-            early.join(", ")
+            errors.len()
         );
-        assert!(median < 1.0, "seed {}: median {median}", r.seed);
+        assert!(median < 0.7, "seed {}: median {median}", r.seed);
         assert!(worst <= 2.0, "seed {}: worst {worst} (target 2 deg)", r.seed);
     }
 }
 
-/// The regression of eq. 2 on one embryo's measured angles (d ≥ 30 µm) against its true law.
-/// Measured (seeds 1-3): c1 within 3 % and c2 within 7 % of the truth, R² > 99.7 %, but the
-/// true c2 lies 3-4 standard errors above the 95 % interval: the angle's residual systematic
-/// error (+1..+3° at d = 30-80 µm, about 0 beyond) is larger than its noise (S ≈ 0.01).
+/// Measured minus true α of every contact frame (NaN where nothing was measured).
+fn angle_errors(r: &Run) -> Vec<f64> {
+    r.frames
+        .iter()
+        .filter(|f| f.d_um >= 0.0)
+        .map(|f| f.alpha.unwrap_or(f64::NAN) - f.true_alpha.unwrap())
+        .collect()
+}
+
+/// Twelve embryos, every contact frame: the distribution the module docs quote.
+#[test]
+#[ignore = "survey of 12 embryos (about a minute); run with --ignored"]
+fn angle_survey() {
+    let errors: Vec<f64> = SURVEY_SEEDS.flat_map(|seed| angle_errors(&run(seed))).collect();
+    let n = errors.len() as f64;
+    let mean = errors.iter().sum::<f64>() / n;
+    let sd = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
+    let within = errors.iter().filter(|e| e.abs() <= 2.0).count();
+    let worst = errors.iter().fold(0.0f64, |w, e| w.max(e.abs()));
+    eprintln!("{within} of {n} frames within 2 deg; mean {mean:+.2}, sd {sd:.2}, worst {worst:.2}");
+    assert!(
+        within as f64 >= 0.99 * n && worst < 3.0,
+        "{within}/{n}, worst {worst}"
+    );
+}
+
+/// The regression of eq. 2 on one embryo's measured angles (every contact frame) against its
+/// true law.
 #[test]
 fn regression_recovers_the_law_of_one_embryo() {
     for r in runs() {
-        let contact: Vec<&Eval> = r.frames.iter().filter(|f| f.d_um >= RESOLVED_FROM_UM).collect();
+        let contact: Vec<&Eval> = r.frames.iter().filter(|f| f.d_um >= 0.0).collect();
         let d: Vec<f64> = contact.iter().map(|f| f.d_um).collect();
         let alpha: Vec<f64> = contact.iter().map(|f| f.alpha.unwrap()).collect();
         let fit = fit_eq2(&d, &alpha).unwrap();

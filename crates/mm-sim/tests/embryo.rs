@@ -167,7 +167,7 @@ fn extreme_laws_still_draw_simple_membranes_with_their_angle() {
                 config.law.c0 = alpha0.ln();
                 config.law.c1 = c1;
                 config.law.c2 = c2;
-                config.law.embryo_sd = 0.0;
+                config.law.stiffness_sd_fraction = 0.0;
                 let Ok(s) = EmbryoScene::new(config, 1) else {
                     continue;
                 };
@@ -191,14 +191,35 @@ fn extreme_laws_still_draw_simple_membranes_with_their_angle() {
 
 #[test]
 fn law_per_embryo_varies_around_eq2() {
-    let c0s: Vec<f64> = (1..=40).map(|seed| scene(seed).law().c0).collect();
+    // c0 follows each embryo's circle (its α at d = 0), c1 and c2 its stiffness factor.
+    let circle = |s: &EmbryoScene| {
+        let w = 50.0 / s.radius_um();
+        (180.0 + 2.0 * w.asin().to_degrees()).ln()
+    };
+    let scenes: Vec<EmbryoScene> = (1..=40).map(scene).collect();
+    for s in &scenes {
+        let law = s.law();
+        assert!((law.c0 - circle(s) - (5.29055 - circle(&scene_with_mean_radius()))).abs() < 1e-9);
+        assert!(
+            (law.c2 / law.c1 - 1.573e-6 / -0.00275147).abs() < 1e-15,
+            "{law:?}"
+        );
+    }
+    let c0s: Vec<f64> = scenes.iter().map(|s| s.law().c0).collect();
     let mean = c0s.iter().sum::<f64>() / c0s.len() as f64;
-    let sd = (c0s.iter().map(|c| (c - mean).powi(2)).sum::<f64>() / c0s.len() as f64).sqrt();
-    assert!((mean - 5.29055).abs() < 0.012, "{mean}");
-    assert!(sd > 0.01 && sd < 0.03, "{sd}");
-    let s = scene(1);
-    assert_eq!(s.law().c1, -0.00275147);
-    assert_eq!(s.law().c2, 1.573e-6);
+    assert!((mean - 5.29055).abs() < 0.003, "{mean}");
+    let k: Vec<f64> = scenes.iter().map(|s| s.law().c1 / -0.00275147).collect();
+    let k_mean = k.iter().sum::<f64>() / k.len() as f64;
+    let k_sd = (k.iter().map(|x| (x - k_mean).powi(2)).sum::<f64>() / k.len() as f64).sqrt();
+    assert!((k_mean - 1.0).abs() < 0.015, "{k_mean}");
+    assert!(k_sd > 0.015 && k_sd < 0.045, "{k_sd}");
+}
+
+/// The scene's mean embryo (no radius spread): its circle gives eq. 2's α at d = 0.
+fn scene_with_mean_radius() -> EmbryoScene {
+    let mut config = EmbryoConfig::default();
+    config.embryo.radius_sd_fraction = 0.0;
+    EmbryoScene::new(config, 1).unwrap()
 }
 
 #[test]
@@ -438,8 +459,8 @@ fn toml_errors_name_the_key() {
     }
     let e = EmbryoConfig::from_toml_str("[camera\nfps = 2").unwrap_err();
     assert!(matches!(e, ConfigError::Syntax { .. }), "{e}");
-    let c = EmbryoConfig::from_toml_str("[camera]\nfps = 25\n[law]\nembryo_sd = 0").unwrap();
-    assert_eq!((c.camera.fps, c.law.embryo_sd), (25.0, 0.0));
+    let c = EmbryoConfig::from_toml_str("[camera]\nfps = 25\n[law]\nstiffness_sd_fraction = 0").unwrap();
+    assert_eq!((c.camera.fps, c.law.stiffness_sd_fraction), (25.0, 0.0));
     assert_eq!(c.um_per_px(), 4.0);
     let e = EmbryoConfig::load(std::path::Path::new("/nonexistent/embryo.toml")).unwrap_err();
     assert!(e.to_string().ends_with("/nonexistent/embryo.toml"), "{e}");

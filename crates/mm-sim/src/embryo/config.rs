@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, KeyDoc};
 
-/// Per-embryo draws (radius, law offset) are clamped to this many standard deviations, so a
+/// Per-embryo draws (radius, stiffness) are clamped to this many standard deviations, so a
 /// validated config cannot draw an undrawable embryo.
 pub const DRAW_CLAMP_SD: f64 = 3.0;
 
@@ -61,7 +61,10 @@ pub struct PipettesConfig {
     pub axis_offset_px: f64,
 }
 
-/// The deformation law `ln α = c2·d² + c1·d + c0 + ε` (paper eq. 2; α in degrees, d in µm).
+/// The deformation law `ln α = c2·d² + c1·d + c0` (paper eq. 2; α in degrees, d in µm), for
+/// the mean embryo. Each drawn embryo has its own: `c0` moves with its radius as the undeformed
+/// circle's angle `180° + 2 asin(w/r)` does (at `d = 0` the membrane is the circle), and `c1`,
+/// `c2` are scaled by its stiffness factor `1 + ε`, `ε ~ N(0, stiffness_sd_fraction)`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AlphaLawConfig {
@@ -71,8 +74,8 @@ pub struct AlphaLawConfig {
     pub c1: f64,
     /// Quadratic coefficient, per µm².
     pub c2: f64,
-    /// Standard deviation of the per-embryo offset ε of ln α.
-    pub embryo_sd: f64,
+    /// Standard deviation of the per-embryo stiffness factor's deviation ε from 1.
+    pub stiffness_sd_fraction: f64,
 }
 
 /// The bright-field illumination.
@@ -194,7 +197,7 @@ pub const EMBRYO_KEYS: &[KeyDoc] = &[
         "law.c0",
         0.0,
         10.0,
-        "ln α = c2·d² + c1·d + c0 + ε: constant (eq. 2: 5.29055)",
+        "ln α = c2·d² + c1·d + c0: constant for the mean radius (eq. 2: 5.29055)",
     ),
     key(
         "law.c1",
@@ -208,7 +211,12 @@ pub const EMBRYO_KEYS: &[KeyDoc] = &[
         1e-3,
         "quadratic coefficient per µm² (eq. 2: 1.573e-6)",
     ),
-    key("law.embryo_sd", 0.0, 0.2, "sd of the per-embryo offset ε of ln α"),
+    key(
+        "law.stiffness_sd_fraction",
+        0.0,
+        0.2,
+        "per-embryo sd of ε in c1, c2 × (1 + ε)",
+    ),
     key(
         "illumination.medium_grey",
         20.0,
@@ -232,8 +240,9 @@ pub const EMBRYO_KEYS: &[KeyDoc] = &[
 ];
 
 impl Default for EmbryoConfig {
-    /// The paper's rig: 1280×1024 at 4 µm/px and 30 fps, a 312.8 µm embryo (α = 198.4° at
-    /// contact, eq. 2 at d = 0), 400/100 µm holding and 100/20 µm injection pipettes.
+    /// The paper's rig: 1280×1024 at 4 µm/px and 30 fps, a 311.85 µm embryo (its circle's
+    /// α = 198.45° at contact is eq. 2's at d = 0), 400/100 µm holding and 100/20 µm
+    /// injection pipettes.
     fn default() -> Self {
         Self {
             camera: EmbryoCameraConfig {
@@ -244,7 +253,7 @@ impl Default for EmbryoConfig {
             },
             embryo: EmbryoBodyConfig {
                 centre_px: [560.0, 512.0],
-                radius_um: 312.8,
+                radius_um: 311.85,
                 radius_sd_fraction: 0.03,
                 dimple_depth_limit_fraction: 0.85,
                 dimple_half_depth_displacement_um: 450.0,
@@ -260,7 +269,7 @@ impl Default for EmbryoConfig {
                 c0: 5.29055,
                 c1: -0.00275147,
                 c2: 1.573e-6,
-                embryo_sd: 0.02,
+                stiffness_sd_fraction: 0.03,
             },
             illumination: IlluminationConfig {
                 medium_grey: 190.0,
@@ -271,6 +280,17 @@ impl Default for EmbryoConfig {
                 shot_gain_grey_per_electron: 0.025,
             },
             optics: EmbryoOpticsConfig { blur_sigma_px: 0.8 },
+        }
+    }
+}
+
+impl AlphaLawConfig {
+    /// The mean embryo's law.
+    pub fn mean_law(&self) -> crate::embryo::AlphaLaw {
+        crate::embryo::AlphaLaw {
+            c0: self.c0,
+            c1: self.c1,
+            c2: self.c2,
         }
     }
 }

@@ -7,7 +7,8 @@
 //! holding pipette from the left and indented by an injection pipette from the right along a
 //! horizontal axis. The pipette displacement `d` (µm) sets the frame: `d < 0` is the approach
 //! (the tip `|d|` µm right of the undeformed membrane), `d ≥ 0` contact with a dimple whose
-//! dimple angle follows this embryo's law `ln α = c2·d² + c1·d + c0 + ε` (paper eq. 2). The
+//! dimple angle follows this embryo's law `ln α = c2·d² + c1·d + c0` (paper eq. 2, its
+//! coefficients drawn per embryo about the configured ones: see [`AlphaLawConfig`]). The
 //! image model: non-uniform illumination (vignette, gradient, blotches; paper Fig. 2), shot and
 //! read noise, debris specks, a granular interior with a lighter blastoderm cap, a dark
 //! membrane rim whose centre line is the true contour, a faint halo, dark pipette walls, an
@@ -16,7 +17,7 @@
 //! ## Entry points
 //! - [`EmbryoConfig`]: defaults, TOML over them ([`EmbryoConfig::from_toml_str`],
 //!   [`EmbryoConfig::load`]), [`EmbryoConfig::validate`].
-//! - [`EmbryoScene::new`]: draws this seed's embryo (radius, law offset, texture, background).
+//! - [`EmbryoScene::new`]: draws this seed's embryo (radius, stiffness, texture, background).
 //! - [`EmbryoScene::render`]: the frame at a displacement, with its [`EmbryoTruth`];
 //!   [`EmbryoScene::truth`] the truth alone.
 //! - [`measure_alpha_deg`]: the reference dimple-angle measurement on a contour polygon.
@@ -30,17 +31,16 @@
 //! before.
 //!
 //! ## The deformation
-//! For `d ≥ 0` the membrane is, counter-clockwise from the contact point: the pipette's flat
-//! end face between the edge lines `y = axis ∓ w`; a free membrane leaving each edge along the
-//! ray that makes the measured α equal the law (rays at `β₀ ± α/2`, `β₀` the bisector of the
-//! undeformed circle's tangents at the edge lines, 0 on a centred axis), straight for 20 px
-//! (so the angle at the edge is one a 4 µm/px camera resolves), then a cubic Bézier that
-//! rejoins the circle tangentially a shoulder beyond where the straight wall would leave it;
-//! the undeformed arc round the back. The tip sits `δ(d) = limit·r·d / (d + d_half)` inside
-//! the undeformed contact point ([`depth_um`]; defaults 0.85 and 450 µm: δ(400 µm) = 0.40 r,
-//! δ(800 µm) = 0.54 r). Where the law asks for more than the circle's `180° + 2 asin(w/r)`
-//! (small d, ε > 0), the walls leave steeper than the circle and the contact cap stands proud
-//! of its flattened neighbours by under a pixel, a bulge the deepening dimple swallows.
+//! For `d ≥ 0` the membrane is, counter-clockwise from the contact point: the membrane under
+//! the pipette's end face between the edge lines `y = axis ∓ w` (flat where pressed, at
+//! `d = 0` the untouched circle); a free membrane leaving each edge point along the ray that
+//! makes the measured α equal the law (rays at `β₀ ± α/2`, `β₀` the bisector of the undeformed
+//! circle's tangents at the edge lines, 0 on a centred axis), a circular arc that meets the
+//! circle tangentially from inside; the undeformed arc round the back. The tip sits
+//! `δ(d) = limit·r·d / (d + d_half)` inside the undeformed contact point ([`depth_um`];
+//! defaults 0.85 and 450 µm: δ(400 µm) = 0.40 r, δ(800 µm) = 0.54 r). Each embryo's law starts
+//! at its circle's `180° + 2 asin(w/r)` at `d = 0` (the mean radius's is eq. 2's
+//! `exp(5.29055)` = 198.45°), so first contact is continuous with the approach.
 //!
 //! ## Example
 //! ```
@@ -129,29 +129,31 @@ pub struct EmbryoScene {
 }
 
 impl EmbryoScene {
-    /// Validates `config` and draws this seed's embryo: radius from N(mean, sd·mean), the law's
-    /// offset ε from N(0, embryo_sd), both clamped to ±[`DRAW_CLAMP_SD`] sd; then its texture
-    /// and the static background.
+    /// Validates `config` and draws this seed's embryo: radius from N(mean, sd·mean), the
+    /// stiffness factor `1 + ε` with ε from N(0, stiffness_sd_fraction), both clamped to
+    /// ±[`DRAW_CLAMP_SD`] sd, and its law from them ([`AlphaLawConfig`]); then its texture and
+    /// the static background.
     pub fn new(config: EmbryoConfig, seed: u64) -> Result<Self, ConfigError> {
         config.validate()?;
         let mut rng = SimRng::new(seed, STREAM_BODY);
         let e = &config.embryo;
         let radius_um =
             e.radius_um * (1.0 + e.radius_sd_fraction * rng.normal().clamp(-DRAW_CLAMP_SD, DRAW_CLAMP_SD));
-        let offset = config.law.embryo_sd * rng.normal().clamp(-DRAW_CLAMP_SD, DRAW_CLAMP_SD);
+        let stiffness =
+            1.0 + config.law.stiffness_sd_fraction * rng.normal().clamp(-DRAW_CLAMP_SD, DRAW_CLAMP_SD);
         let upp = config.camera.um_per_px;
+        let half_width_px = config.pipettes.injection_outer_diameter_um / 2.0 / upp;
+        let v_axis = -config.pipettes.axis_offset_px;
+        let circle_ratio = shape::circle_alpha_deg(radius_um / upp, v_axis, half_width_px)
+            / shape::circle_alpha_deg(e.radius_um / upp, v_axis, half_width_px);
         let body = Body {
             centre: Point2::new(e.centre_px[0], e.centre_px[1]),
             radius_px: radius_um / upp,
             axis_y_px: e.centre_px[1] + config.pipettes.axis_offset_px,
-            half_width_px: config.pipettes.injection_outer_diameter_um / 2.0 / upp,
+            half_width_px,
             um_per_px: upp,
             body_config: e.clone(),
-            law: AlphaLaw {
-                c0: config.law.c0 + offset,
-                c1: config.law.c1,
-                c2: config.law.c2,
-            },
+            law: shape::embryo_law(&config.law.mean_law(), circle_ratio, stiffness),
         };
         let renderer = Renderer::new(
             &config,

@@ -3,31 +3,30 @@
 //! Work is in a local frame about the undeformed centre, u right and v *up* (so angles are
 //! counter-clockwise as displayed), in pixels. For `d < 0` the membrane is the undeformed
 //! circle. For `d ≥ 0` it is, counter-clockwise from the contact point:
-//! 1. the **contact face**: the pipette's flat end face `u = u_tip`, from the axis to the upper
-//!    edge `E↑ = (u_tip, v_axis + w)`, where `u_tip` is the undeformed contact point moved in by
-//!    the dimple depth `δ(d) = limit·r·d / (d + d_half)` ([`depth_um`]; defaults 0.85 and
-//!    450 µm: δ(100 µm) = 0.15 r, δ(400) = 0.40 r, δ(800) = 0.54 r, δ'(0) = 0.59);
-//! 2. the upper **free membrane**: a straight wall for 20 px (or half the way to the rejoin
-//!    point, if shorter), then a cubic Bézier, leaving `E↑` along the ray that makes the
-//!    measured dimple angle equal the law (the rays at `E↑`/`E↓` are `β₀ ± α/2`, `β₀` the
-//!    bisector of the undeformed circle's tangents at the two edge lines, 0 on a centred axis)
-//!    and meeting the circle tangentially at `J↑`;
+//! 1. the **contact face** under the pipette's end face `u = u_tip`, from the axis to the upper
+//!    edge point `E↑` on the edge line `v = v_axis + w`. `u_tip` is the undeformed contact
+//!    point moved in by the dimple depth `δ(d) = limit·r·d / (d + d_half)` ([`depth_um`];
+//!    defaults 0.85 and 450 µm: δ(100 µm) = 0.15 r, δ(400) = 0.40 r, δ(800) = 0.54 r,
+//!    δ'(0) = 0.59). The membrane there is flat where the face presses it and elsewhere the
+//!    circle sunk towards `E↑`, which lies inside the circle by half the depth until the face
+//!    reaches the edge line (the cap `r − sqrt(r² − w²)`, ≈ 1 px, is pressed flat at
+//!    δ = 2 cap, about d = 13 µm) and is the face's corner from then on. At `d = 0` the
+//!    membrane is the circle.
+//! 2. the upper **free membrane**: leaving `E↑` along the ray that makes the measured dimple
+//!    angle equal the law (the rays at `E↑`/`E↓` are `β₀ ± α/2`, `β₀` the bisector of the
+//!    undeformed circle's tangents at the two edge lines, 0 on a centred axis), the circular
+//!    arc that meets the circle tangentially from inside at `J↑`: one curvature from the edge
+//!    to the shoulder, close to the circle's at first contact and tighter as the dimple
+//!    deepens (a shoulder of 0.4–0.5 r at d = 800 µm);
 //! 3. the undeformed **arc** from `J↑` round the back (holding pipette side) to `J↓`;
 //! 4. the lower free membrane (mirror construction) and the lower half of the contact face.
 //!
-//! `J` lies beyond the point where the wall ray leaves the circle by a shoulder that widens
-//! with the turn the membrane must make there, so a deep dimple has straight walls and rounded
-//! shoulders. When the turn is large the Bézier is the degree-raised parabola through the
-//! intersection of the two end tangents (convex, no self-crossing); for small turns, where that
-//! intersection runs off, the handles blend to a third of the chord; either way each handle is
-//! kept within a quarter and the whole of the chord, so no turn folds into a kink at an end.
-//! The curve is C1 except at the two edge corners.
-//!
-//! At small `d` the law may ask for more than the undeformed circle's `180° + 2 asin(w/r)`: then
-//! the wall leaves the edge steeper than the circle and the membrane next to the pipette is
-//! flatter than the circle, so the contact cap stands proud of its neighbours (a "contact
-//! bulge" under 1 px at d = 0 that the dimple swallows as it deepens). At `d = 0` the face
-//! corners lie `r − sqrt(r² − w²)` (≈ 1 px) outside the circle.
+//! The curve is C1 except at the two edge points. Each embryo's law starts at its own
+//! circle's `180° + 2 asin(w/r)` ([`embryo_law`]); a configured law that asks for more than
+//! that has no inward arc ahead of the ray, and there a cubic Bézier (the degree-raised
+//! parabola through the end tangents' intersection for large turns, handles of a third of the
+//! chord for small ones) rejoins the circle a shoulder beyond where the ray leaves it, so the
+//! contact cap stands proud of its neighbours by under a pixel.
 
 use std::f64::consts::{FRAC_PI_2, TAU};
 
@@ -47,18 +46,24 @@ pub const ALPHA_MAX_DEG: f64 = 300.0;
 /// Largest distance between consecutive contour vertices, px.
 pub const CONTOUR_SPACING_PX: f64 = 0.5;
 
-/// Shoulder between the wall's exit from the circle and the rejoin point, radians of arc: a
-/// minimum plus a share of the turn (radians) the membrane makes there.
+/// Where no tangent arc exists (the law asks for more than the circle's angle): the shoulder
+/// between the ray's exit from the circle and the rejoin point, radians of arc, a minimum plus
+/// a share of the turn (radians) the membrane makes there.
 const SHOULDER_MIN_RAD: f64 = 12.0 * std::f64::consts::PI / 180.0;
 const SHOULDER_PER_TURN: f64 = 0.35;
 /// Bézier handles blend from a third of the chord to the parabola's as the sine of the angle
 /// between the end tangents goes from the first to the second value.
 const PARABOLA_FROM_SIN: f64 = 0.17;
 const PARABOLA_FULL_SIN: f64 = 0.42;
-/// The free membrane leaves each pipette edge along a straight wall this long, px, or this
-/// share of the distance to where it rejoins the circle, whichever is shorter.
-const STRAIGHT_WALL_PX: f64 = 20.0;
-const STRAIGHT_SHARE_OF_CHORD: f64 = 0.5;
+/// Until the face presses it flat out to the edge lines, the membrane there sinks by this
+/// share of the dimple depth.
+const EDGE_SINK_SHARE: f64 = 0.5;
+/// A ray this close to the circle's tangent (radians) at a point on it runs along the circle:
+/// the membrane at first contact, whose law matches its circle to rounding.
+const ALONG_CIRCLE_RAD: f64 = 1e-5;
+/// A tangent arc tighter than this, px, would be a kink at the edge (a ray far off the
+/// circle's tangent from a point on it): the Bézier shoulder is drawn instead.
+const MIN_ARC_RADIUS_PX: f64 = 1.0;
 /// Shortest Bézier handle, as a fraction of the chord.
 const MIN_HANDLE_OF_CHORD: f64 = 0.25;
 
@@ -80,6 +85,26 @@ impl AlphaLaw {
     /// The dimple angle at displacement `d_um`, degrees.
     pub fn alpha_deg(&self, d_um: f64) -> f64 {
         (self.c2 * d_um * d_um + self.c1 * d_um + self.c0).exp()
+    }
+}
+
+/// The undeformed circle's dimple angle, degrees: `180° + 2 asin(w/r)` on a centred axis, for
+/// edge lines at `v_axis ± w` (local v up) in general.
+pub(crate) fn circle_alpha_deg(radius_px: f64, v_axis_px: f64, half_width_px: f64) -> f64 {
+    let r = radius_px;
+    (std::f64::consts::PI + ((v_axis_px + half_width_px) / r).asin()
+        - ((v_axis_px - half_width_px) / r).asin())
+    .to_degrees()
+}
+
+/// One embryo's law from the mean embryo's: `c0` shifted as the undeformed circle's angle
+/// moves with this embryo's radius (so at `d = 0` the membrane is its circle), `c1` and `c2`
+/// scaled by its `stiffness` factor.
+pub(crate) fn embryo_law(mean: &AlphaLaw, circle_ratio: f64, stiffness: f64) -> AlphaLaw {
+    AlphaLaw {
+        c0: mean.c0 + circle_ratio.ln(),
+        c1: mean.c1 * stiffness,
+        c2: mean.c2 * stiffness,
     }
 }
 
@@ -171,10 +196,13 @@ impl Body {
         let bisector = 0.5 * (phi_upper + phi_lower);
         let u_tip = self.contact_u() - self.depth_px(d);
         let tip = V::new(u_tip, v_axis);
-        let edge_upper = V::new(u_tip, v_axis + w);
-        let edge_lower = V::new(u_tip, v_axis - w);
+        let depth = self.depth_px(d);
+        let sink_upper = edge_sink_px(r, v_axis, v_axis + w, depth);
+        let sink_lower = edge_sink_px(r, v_axis, v_axis - w, depth);
+        let edge_upper = V::new(circle_u(r, v_axis + w) - sink_upper, v_axis + w);
+        let edge_lower = V::new(circle_u(r, v_axis - w) - sink_lower, v_axis - w);
 
-        push_segment(&mut out, tip, edge_upper);
+        push_face(&mut out, r, u_tip, v_axis, w, (v_axis, v_axis + w), sink_upper);
         let rejoin_upper = push_free_membrane(&mut out, r, edge_upper, bisector + 0.5 * alpha);
         // The lower half is the upper construction in the frame mirrored about v = 0.
         let mut lower = Vec::new();
@@ -185,7 +213,7 @@ impl Body {
         out.extend(lower.iter().rev().map(|&p| mirror(p)));
         // The face's first point is the lower edge, already pushed as the free membrane's end.
         let mut face = Vec::new();
-        push_segment(&mut face, edge_lower, tip);
+        push_face(&mut face, r, u_tip, v_axis, w, (v_axis - w, v_axis), sink_lower);
         out.extend(face.into_iter().skip(1));
         Membrane {
             contour: out.into_iter().map(|p| self.to_image(p)).collect(),
@@ -204,10 +232,33 @@ fn smoothstep(edge0: f64, edge1: f64, x: f64) -> f64 {
     t * t * (3.0 - 2.0 * t)
 }
 
-/// Points from `a` towards `b` (excluding `b`), at most [`CONTOUR_SPACING_PX`] apart.
-fn push_segment(out: &mut Vec<V>, a: V, b: V) {
-    let n = ((b - a).norm() / CONTOUR_SPACING_PX).ceil().max(1.0) as usize;
-    out.extend((0..n).map(|k| a + (b - a) * (k as f64 / n as f64)));
+/// The circle's `u` on the line `v` (local frame).
+fn circle_u(r: f64, v: f64) -> f64 {
+    (r * r - v * v).max(0.0).sqrt()
+}
+
+/// How far inside the circle the membrane crosses the edge line `v_edge` at dimple depth
+/// `depth_px`, px: it sinks with the dimple from first contact (a share of the depth) until
+/// the face has pressed it flat out to the edge, from then on it is the face's corner.
+fn edge_sink_px(r: f64, v_axis: f64, v_edge: f64, depth_px: f64) -> f64 {
+    let cap = circle_u(r, v_axis) - circle_u(r, v_edge);
+    (depth_px - cap).max(EDGE_SINK_SHARE * depth_px)
+}
+
+/// The membrane under the end face `u = u_tip`, between the axis `v_axis` and an edge line
+/// `w` away, from `v_from` towards `v_to` (excluding it; one is the axis, the other the edge
+/// line), where the membrane lies `sink` px inside the circle: flat where the face has pressed
+/// it, elsewhere the circle sunk by `sink · ((v − v_axis)/w)²`.
+fn push_face(out: &mut Vec<V>, r: f64, u_tip: f64, v_axis: f64, w: f64, span: (f64, f64), sink: f64) {
+    let (v_from, v_to) = span;
+    // The circle's slope under the face stays below 1 (the pipette is narrower than r/2), so
+    // steps of half the spacing in v keep the spacing along the curve.
+    let n = (2.0 * (v_to - v_from).abs() / CONTOUR_SPACING_PX).ceil().max(1.0) as usize;
+    out.extend((0..n).map(|k| {
+        let v = v_from + (v_to - v_from) * (k as f64 / n as f64);
+        let sunk = circle_u(r, v) - sink * ((v - v_axis) / w).powi(2);
+        V::new(u_tip.min(sunk), v)
+    }));
 }
 
 /// Circle points from polar angle `from` counter-clockwise towards `to` (excluding `to`).
@@ -220,10 +271,17 @@ fn push_arc(out: &mut Vec<V>, r: f64, from: f64, to: f64) {
 }
 
 /// The upper free membrane from `edge` (included) leaving at angle `theta` to where it rejoins
-/// the circle of radius `r` (excluded); returns the rejoin polar angle.
+/// the circle of radius `r` (excluded); returns the rejoin polar angle. It is the circular arc
+/// that meets the circle tangentially from inside ([`push_tangent_arc`]): one curvature from
+/// the edge to the shoulder, nearly the circle's at first contact, about 2.4 times it at the
+/// deepest dimple. Where the law asks for more than the circle's angle no such arc lies
+/// ahead, and a cubic Bézier rejoins the circle a shoulder beyond where the ray leaves it.
 fn push_free_membrane(out: &mut Vec<V>, r: f64, edge: V, theta: f64) -> f64 {
     let dir = V::new(theta.cos(), theta.sin());
-    // Where the wall ray leaves the circle (the far root), or its closest approach when it
+    if let Some(phi) = push_tangent_arc(out, r, edge, dir) {
+        return phi;
+    }
+    // Where the ray leaves the circle (the far root), or its closest approach when it
     // misses; both agree at tangency, so the rejoin point moves continuously with d.
     let b = edge.dot(&dir);
     let disc = b * b - (edge.norm_squared() - r * r);
@@ -238,12 +296,6 @@ fn push_free_membrane(out: &mut Vec<V>, r: f64, edge: V, theta: f64) -> f64 {
     let phi_rejoin = phi_exit + SHOULDER_MIN_RAD + SHOULDER_PER_TURN * turn;
     let rejoin = V::new(r * phi_rejoin.cos(), r * phi_rejoin.sin());
     let rejoin_dir = V::new(-phi_rejoin.sin(), phi_rejoin.cos());
-
-    // The membrane leaves the edge straight for a while, so its angle there is what a camera
-    // a few µm per pixel can see (a turn within a pixel or two of the edge could not be).
-    let straight = STRAIGHT_WALL_PX.min(STRAIGHT_SHARE_OF_CHORD * (rejoin - edge).norm());
-    push_segment(out, edge, edge + dir * straight);
-    let edge = edge + dir * straight;
     let chord = rejoin - edge;
     let (mut a, mut b) = (chord.norm() / 3.0, chord.norm() / 3.0);
     let sin_between = cross(dir, rejoin_dir);
@@ -274,6 +326,51 @@ fn push_free_membrane(out: &mut Vec<V>, r: f64, edge: V, theta: f64) -> f64 {
     phi_rejoin
 }
 
+/// The circular arc from `start` (inside the circle of radius `r`) along `dir`, turning left,
+/// that meets the circle tangentially from inside: pushes it (`start` included, the meeting
+/// point excluded) and returns the meeting point's polar angle. Its radius solves
+/// `|start + ρ·n| = r − ρ` (`n` the left normal). `None` when the meeting point is not ahead
+/// within half a turn (the law asks for more than the circle's angle there), when the arc
+/// would be a kink or would dip below `start`'s edge line. On the circle and along it,
+/// nothing is pushed: the circle goes on from `start`.
+fn push_tangent_arc(out: &mut Vec<V>, r: f64, start: V, dir: V) -> Option<f64> {
+    let phi_start = start.y.atan2(start.x);
+    let inset = r - start.norm();
+    if inset.abs() <= 1e-9 * r && dir.dot(&start).abs() <= ALONG_CIRCLE_RAD * r && cross(start, dir) > 0.0 {
+        return Some(phi_start);
+    }
+    let n = V::new(-dir.y, dir.x);
+    let rho = (r * r - start.norm_squared()) / (2.0 * (r + start.dot(&n)));
+    if !(rho >= MIN_ARC_RADIUS_PX && rho < r) {
+        return None;
+    }
+    let centre = start + n * rho;
+    if centre.norm() <= 1e-9 * r {
+        return None;
+    }
+    let phi_meet = centre.y.atan2(centre.x);
+    let ahead = (phi_meet - phi_start).rem_euclid(TAU);
+    if !(ahead > 0.0 && ahead < std::f64::consts::PI) {
+        return None;
+    }
+    // start − centre = −ρ·n; the meeting point − centre = ρ·(centre / |centre|).
+    let from = (-n.y).atan2(-n.x);
+    let turn = (phi_meet - from).rem_euclid(TAU);
+    let steps = (rho * turn / CONTOUR_SPACING_PX).ceil().max(1.0) as usize;
+    let before = out.len();
+    out.extend((0..steps).map(|k| {
+        let a = from + turn * (k as f64 / steps as f64);
+        centre + V::new(a.cos(), a.sin()) * rho
+    }));
+    // A free membrane that dips back below the edge line (a law far above the circle's at
+    // a deep dimple) would cross the face: not an arc's job.
+    if out[before..].iter().any(|p| p.y < start.y - 1e-9) {
+        out.truncate(before);
+        return None;
+    }
+    Some(phi_start + ahead)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -281,7 +378,7 @@ mod tests {
     pub(crate) fn body() -> Body {
         Body {
             centre: Point2::new(560.0, 512.0),
-            radius_px: 312.8 / 4.0,
+            radius_px: 311.85 / 4.0,
             axis_y_px: 512.0,
             half_width_px: 12.5,
             um_per_px: 4.0,
@@ -297,9 +394,9 @@ mod tests {
     #[test]
     fn law_matches_eq2_and_the_undeformed_circle_at_contact() {
         let law = body().law;
-        let circle = 180.0 + 2.0 * (50.0f64 / 312.8).asin().to_degrees();
+        let circle = 180.0 + 2.0 * (50.0f64 / 311.85).asin().to_degrees();
         assert!(
-            (law.alpha_deg(0.0) - circle).abs() < 0.1,
+            (law.alpha_deg(0.0) - circle).abs() < 1e-4,
             "{}",
             law.alpha_deg(0.0)
         );
@@ -333,5 +430,53 @@ mod tests {
             assert!((p.distance(&b.centre) - b.radius_px).abs() < 1e-9);
         }
         assert!((m.tip.x - (b.centre.x + b.radius_px + 10.0)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn at_first_contact_the_membrane_is_the_circle() {
+        let b = body();
+        let m = b.membrane(0.0);
+        assert!((m.alpha_deg.unwrap() - b.law.alpha_deg(0.0)).abs() < 1e-12);
+        for p in &m.contour {
+            assert!((p.distance(&b.centre) - b.radius_px).abs() < 1e-9, "{p:?}");
+        }
+    }
+
+    #[test]
+    fn the_free_membrane_is_an_arc_tangent_to_the_circle() {
+        // Upper side at d = 200 µm: the points from the edge point to the rejoin point lie on
+        // one circle (equidistant from its centre), which touches the embryo's from inside.
+        let b = body();
+        let m = b.membrane(200.0);
+        let local: Vec<V> = m
+            .contour
+            .iter()
+            .map(|p| V::new(p.x - b.centre.x, b.centre.y - p.y))
+            .collect();
+        let r = b.radius_px;
+        let edge = local
+            .iter()
+            .position(|p| (p.y - b.axis_v() - b.half_width_px).abs() < 1e-9)
+            .unwrap();
+        let rejoin = (edge..local.len())
+            .find(|&i| (local[i].norm() - r).abs() < 1e-9)
+            .unwrap();
+        let arc = &local[edge..rejoin];
+        assert!(arc.len() > 20, "{}", arc.len());
+        // The circle through the first, middle and last points.
+        let (p, q, s) = (arc[0], arc[arc.len() / 2], arc[arc.len() - 1]);
+        let det = 2.0 * cross(q - p, s - p);
+        let (pq, ps) = ((q - p).norm_squared(), (s - p).norm_squared());
+        let centre = p + V::new((s - p).y * pq - (q - p).y * ps, (q - p).x * ps - (s - p).x * pq) / det;
+        let rho = (p - centre).norm();
+        for a in arc {
+            assert!(((a - centre).norm() - rho).abs() < 1e-6, "{a:?}");
+        }
+        assert!(
+            (centre.norm() + rho - r).abs() < 1e-6,
+            "internally tangent: {} + {rho} vs {r}",
+            centre.norm()
+        );
+        assert!(rho < r && rho > 0.3 * r, "{rho} of {r}");
     }
 }

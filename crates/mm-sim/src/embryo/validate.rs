@@ -4,7 +4,9 @@
 //! the range a membrane can show).
 
 use super::config::{EmbryoConfig, DRAW_CLAMP_SD, EMBRYO_KEYS};
-use super::shape::{depth_um, ALPHA_MAX_DEG, ALPHA_MIN_DEG, MAX_DISPLACEMENT_UM};
+use super::shape::{
+    circle_alpha_deg, depth_um, embryo_law, ALPHA_MAX_DEG, ALPHA_MIN_DEG, MAX_DISPLACEMENT_UM,
+};
 use crate::config::ConfigError;
 use crate::config::{as_f64, lookup};
 
@@ -131,26 +133,37 @@ impl EmbryoConfig {
     }
 
     /// The law must give a drawable angle over the whole displacement range for every
-    /// per-embryo offset that can be drawn.
+    /// embryo that can be drawn (radius and stiffness at their clamped extremes).
     fn validate_law(&self) -> Result<(), ConfigError> {
         let l = &self.law;
+        let (e, upp) = (&self.embryo, self.camera.um_per_px);
+        let half_width_px = self.pipettes.injection_outer_diameter_um / 2.0 / upp;
+        let v_axis = -self.pipettes.axis_offset_px;
+        let mean_circle = circle_alpha_deg(e.radius_um / upp, v_axis, half_width_px);
         let steps = (MAX_DISPLACEMENT_UM / LAW_CHECK_STEP_UM) as usize;
-        for offset in [-DRAW_CLAMP_SD * l.embryo_sd, DRAW_CLAMP_SD * l.embryo_sd] {
-            for i in 0..=steps {
-                let d = i as f64 * LAW_CHECK_STEP_UM;
-                let alpha = (l.c2 * d * d + l.c1 * d + l.c0 + offset).exp();
-                if !(ALPHA_MIN_DEG..=ALPHA_MAX_DEG).contains(&alpha) {
-                    return Err(ConfigError::Invalid {
-                        key: "law".into(),
-                        value: format!(
-                            "c0 = {}, c1 = {}, c2 = {}, embryo_sd = {}",
-                            l.c0, l.c1, l.c2, l.embryo_sd
-                        ),
-                        reason: format!(
-                            "α = {alpha:.1}° at d = {d} µm (ε = {offset:+.3}); a membrane can show \
-                             {ALPHA_MIN_DEG}° to {ALPHA_MAX_DEG}° for d in 0..={MAX_DISPLACEMENT_UM} µm"
-                        ),
-                    });
+        for radius_sd in [-DRAW_CLAMP_SD, DRAW_CLAMP_SD] {
+            let radius_px = e.radius_um * (1.0 + radius_sd * e.radius_sd_fraction) / upp;
+            let ratio = circle_alpha_deg(radius_px, v_axis, half_width_px) / mean_circle;
+            for stiffness_sd in [-DRAW_CLAMP_SD, DRAW_CLAMP_SD] {
+                let stiffness = 1.0 + stiffness_sd * l.stiffness_sd_fraction;
+                let law = embryo_law(&l.mean_law(), ratio, stiffness);
+                for i in 0..=steps {
+                    let d = i as f64 * LAW_CHECK_STEP_UM;
+                    let alpha = law.alpha_deg(d);
+                    if !(ALPHA_MIN_DEG..=ALPHA_MAX_DEG).contains(&alpha) {
+                        return Err(ConfigError::Invalid {
+                            key: "law".into(),
+                            value: format!(
+                                "c0 = {}, c1 = {}, c2 = {}, stiffness_sd_fraction = {}",
+                                l.c0, l.c1, l.c2, l.stiffness_sd_fraction
+                            ),
+                            reason: format!(
+                                "α = {alpha:.1}° at d = {d} µm (stiffness factor {stiffness:.3}); a \
+                                 membrane can show {ALPHA_MIN_DEG}° to {ALPHA_MAX_DEG}° for d in \
+                                 0..={MAX_DISPLACEMENT_UM} µm"
+                            ),
+                        });
+                    }
                 }
             }
         }
