@@ -95,7 +95,7 @@ use mm_calib::{
 };
 use mm_control::{sample_closed_path, Mpc, MpcParams, ReferenceParams};
 use mm_core::{Affine2, Frame, LabelImage, PixelFormat, Point2, Point3, Px, Um, Vector2, Vector3};
-use mm_plan::{plan, swept_for_slot, verify_plan, well_separated_cells, PlanParams, Selection};
+use mm_plan::{well_separated_cells, PlanParams};
 use mm_rig::{Command, Focus, Guarded, Manipulator};
 use mm_sim::{Outcome, Simulator};
 use mm_vision::segment::{segment, SegmentParams};
@@ -106,6 +106,7 @@ use serde_json::json;
 use crate::calibrate_cmd::{Rig, SEEK_SQUARE_SHARE_OF_VIEW};
 use crate::cli::{DissectArgs, SceneArgs};
 use crate::detect_cmd::detector_by_name;
+use crate::dissect_plan::{plan_cuts, CutGeometry, MAX_MOUNT_TILT_DEG, MIN_TURN_RADIUS_UM, NEEDLE_WIDTH_UM};
 use crate::dissect_report::{self, ErrorTrace};
 use crate::follow::{follower_for, FollowStep};
 use crate::inject::{parse_defocus, parse_fault};
@@ -124,9 +125,6 @@ const DEPTH_SHARE: f64 = 0.6;
 const Z_STEP_UM: f64 = 0.5;
 /// Speed of lowering and lifting, µm/s.
 const Z_SPEED_UM_PER_S: f64 = 5.0;
-/// Planning parameters, µm (as `plan`'s defaults; the clearance is `--clearance-um`).
-const NEEDLE_WIDTH_UM: f64 = 1.12;
-const MIN_TURN_RADIUS_UM: f64 = 2.0;
 /// Calibration as `calibrate`'s defaults.
 const SETTLE_FRAMES: u32 = 15;
 const AVERAGE_FRAMES: u32 = 5;
@@ -157,19 +155,20 @@ const GATED_FRAMES_BEFORE_ABORT: u32 = 60;
 /// Weight of each agreeing frame in the running offset.
 const ODOMETRY_BIAS_GAIN: f64 = 0.05;
 
-/// Before each cut the tool comes down to this far above the calibration plane, where the
-/// focal sweep finds the apex's height (`tool_focus`), µm: above a 2° tilt over 100 µm (3.5).
+/// The robot's xy plane may be tilted against the slide by up to `MAX_MOUNT_TILT_DEG`: a
+/// height set at the calibration start is off by up to `tan(2°)·d` (3.5 µm over 100 µm, 9 µm
+/// across a 1280-px view at 40x) at `d` from it. Every height away from the start adds that
+/// allowance. Before each cut the tool comes down to this far above the calibration plane plus
+/// the allowance, where the focal sweep finds the apex's height (`tool_focus`), µm.
 const FOCUS_SEARCH_ABOVE_UM: f64 = 4.0;
-/// The focal sweep starts this far above where the apex would be without tilt, µm, and ends
-/// this far above the section's top (the section's own texture sharpens below).
-const FOCUS_SWEEP_UM: f64 = 4.0;
+/// The focal sweep starts this far above the highest the apex can be (the approach height
+/// plus the allowance), µm, and ends this far above the section's top (the section's own
+/// texture sharpens below).
+const FOCUS_SWEEP_MARGIN_UM: f64 = 1.5;
 const FOCUS_SWEEP_LOWEST_ABOVE_SECTION_UM: f64 = 0.5;
-/// Moves between cuts this far above the calibration plane, µm: a 2° tilt of the robot's xy
-/// plane against the slide over 100 µm of travel is 3.5 µm.
+/// Moves between cuts this far above the calibration plane plus the allowance at the farther
+/// end of the move, µm.
 const TRANSIT_LIFT_UM: f64 = 5.0;
-/// The robot's xy plane may be tilted against the slide by up to this (manipulator mounting),
-/// so the depth along a path drifts from the start's; the slot is planned for the deepest.
-const MAX_MOUNT_TILT_DEG: f64 = 2.0;
 /// Well-separated labels smaller than this share of the median label are left out: at 40x
 /// they are mostly fragments of a cell the segmentation split, and a cut round a fragment
 /// crosses the rest of its cell.
@@ -280,6 +279,12 @@ fn move_z(
     }
     rig.speed_um_per_s = speed;
     Ok((rig.lost > lost_before).then(|| "the tracker lost the tip while the tool moved in z".to_owned()))
+}
+
+/// How far the section's height can differ between `from` and `to` (robot frame) through the
+/// mount's tilt, µm.
+fn tilt_allowance_um(from: Point2<Um>, to: Point2<Um>) -> f64 {
+    MAX_MOUNT_TILT_DEG.to_radians().tan() * from.distance(&to)
 }
 
 /// Runs `dissect`.
@@ -452,7 +457,8 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         MIN_TURN_RADIUS_UM / plan_um_per_px,
     );
     params.validate().context("planning parameters")?;
-    let mut cells = match requested {
+    let requested_none = requested.is_none();
+    let cells = match requested {
         Some(ids) => ids,
         None => {
             // Largest first, fragments left out (see MIN_AREA_SHARE_OF_MEDIAN).
@@ -484,44 +490,24 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             labels.max_label()
         );
     }
-    cells.truncate(args.max_cells);
-    // The slot at the deepest point of the largest selected cell's path (MAX_MOUNT_TILT_DEG).
-    let stats = labels.stats();
-    let widest_um = cells
-        .iter()
-        .filter_map(|id| stats.get(id))
-        .map(|s| {
-            let (w, h) = (f64::from(s.max_x - s.min_x + 1), f64::from(s.max_y - s.min_y + 1));
-            plan_um_per_px * w.hypot(h)
-        })
-        .fold(0.0, f64::max);
-    let deepest_um = depth_um + MAX_MOUNT_TILT_DEG.to_radians().tan() * (widest_um + 2.0 * args.clearance_um);
-    let slot_um = deepest_um / elevation_deg.to_radians().tan();
-    // Without a measured shank direction the slot could lie anywhere: keep it out all round.
-    let clearance_um = match shank {
-        Some(_) => args.clearance_um,
-        None => {
-            eprintln!(
-                "warning: the shank direction could not be measured; the clearance grows by the \
-                 {slot_um:.2} µm slot on every side"
-            );
-            args.clearance_um + slot_um
-        }
-    };
-    let params = PlanParams::for_needle(
-        NEEDLE_WIDTH_UM / plan_um_per_px,
-        clearance_um / plan_um_per_px,
-        MIN_TURN_RADIUS_UM / plan_um_per_px,
-    );
-    let slot_px = shank.map_or(Vector2::zero(), |s| s.axis * (slot_um / plan_um_per_px));
-    let keep_out = swept_for_slot(&labels, &cells, slot_px);
     // Order the cuts from where the calibrated map puts the tool now.
+    let geometry = CutGeometry {
+        um_per_px: plan_um_per_px,
+        depth_um,
+        clearance_um: args.clearance_um,
+        elevation_deg,
+    };
     let tip_px = Some(calibration.image_from_robot * start.xy());
-    let the_plan = plan(&keep_out, &Selection::Cells(cells), &params, tip_px)?;
-    let check = verify_plan(&keep_out, &the_plan);
-    if !check.passes(&the_plan.params) {
-        bail!("a planned path failed verification (a bug, please report it): {check:?}");
-    }
+    let planned = plan_cuts(
+        &labels,
+        cells,
+        args.max_cells,
+        requested_none,
+        &geometry,
+        shank.as_ref(),
+        tip_px,
+    )?;
+    let (the_plan, slot_um, clearance_um) = (planned.plan, planned.slot_um, planned.clearance_um);
     let robot = the_plan.to_robot(&robot_from_image);
     eprintln!(
         "planned {} of {} cells ({} refused)",
@@ -557,9 +543,12 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         // Transit well above the plane: the robot's xy plane is tilted against the slide, so
         // over tens of µm a move at the plane's height could dip into the section. A tip lost
         // on the way (out of the section) is found again by the motion cue, once.
-        let transit_z = plane_z + TRANSIT_LIFT_UM;
-        let transit_focal_z = plane_focal_z + TRANSIT_LIFT_UM;
-        let approach_z = plane_z + FOCUS_SEARCH_ABOVE_UM;
+        let here_xy = or_abort!(rig.arm.position(), cell, abort, 'cuts).xy();
+        let tilt_here_um = tilt_allowance_um(start.xy(), here_xy);
+        let tilt_um = tilt_allowance_um(start.xy(), cut.start);
+        let transit_z = plane_z + TRANSIT_LIFT_UM + tilt_here_um.max(tilt_um);
+        let transit_focal_z = plane_focal_z + (transit_z - plane_z);
+        let approach_z = plane_z + FOCUS_SEARCH_ABOVE_UM + tilt_um;
         let mut lost = None;
         for attempt in 0..2 {
             let here = or_abort!(rig.arm.position(), cell, abort, 'cuts);
@@ -612,7 +601,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         // The height of the calibration plane here (the mount's tilt: `tool_focus`): with the
         // tool held above, sweep the focal plane down past the apex; its focal height says how
         // far above the section the apex is here.
-        let approach_focal_z = plane_focal_z + FOCUS_SEARCH_ABOVE_UM;
+        let approach_focal_z = plane_focal_z + (approach_z - plane_z);
         let mut tip_here = None;
         for _ in 0..3 {
             if let FollowStep::Tracked(u) = or_abort!(rig.step(), cell, abort, 'cuts) {
@@ -627,7 +616,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                     tip,
                     s.axis,
                     um_per_px,
-                    approach_focal_z + FOCUS_SWEEP_UM,
+                    approach_focal_z + tilt_um + FOCUS_SWEEP_MARGIN_UM,
                     thickness + FOCUS_SWEEP_LOWEST_ABOVE_SECTION_UM,
                 ),
                 cell,
@@ -941,6 +930,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         "labels": labels.max_label(),
         "selected": the_plan.selected,
         "refused": the_plan.refused.iter().map(|r| json!({"cell": r.cell, "reason": r.reason.to_string()})).collect::<Vec<_>>(),
+        "passed_over": planned.passed_over.iter().map(|(cell, reason)| json!({"cell": cell, "reason": reason})).collect::<Vec<_>>(),
         "cut_depth_um_below_plane": PLANE_ABOVE_SECTION_UM + depth_um,
         "slot": json!({
             "length_um": slot_um,

@@ -30,6 +30,7 @@ pub mod deform_cmd;
 pub mod detect_cmd;
 pub mod dfts_cmd;
 pub mod dissect_cmd;
+pub mod dissect_plan;
 pub mod dissect_report;
 pub mod draw;
 pub mod focus_cmd;
