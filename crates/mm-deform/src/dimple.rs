@@ -23,9 +23,11 @@
 //! (the rim's intensity minimum), and an anchor there would turn the tangent by degrees.
 //! Skipping the first pixels keeps out the corner, where the rim merges with the pipette.
 //!
-//! On the simulator (`mm_sim::embryo`, whose free membrane is a circular arc) the fit is
-//! exact on the true contour; on the tracked contour the error is measured in
-//! `tests/accuracy_on_sim.rs`.
+//! On the simulator (`mm_sim::embryo`, whose free membrane is a circular arc that rejoins
+//! the undeformed circle) the fit is exact on the true contour at d = 0 and from d = 30 µm
+//! on; at d = 5-20 µm the arc is shorter than the window and the fit reads up to 2.7° high.
+//! The window trades that against noise: 35 px has no such bias but twice the scatter on the
+//! tracked contour. Measured in `tests/accuracy_on_sim.rs`.
 
 use std::f64::consts::TAU;
 

@@ -6,8 +6,11 @@
 //! (seeds 1-3, default scene): mean contour distance about 0.25 px per run; tip within 0.30
 //! px; dimple angle over the whole run, d = 0 included: every frame within 2°, median |error|
 //! about 0.35°. The survey over seeds 1-12 (`-- --ignored angle_survey`): 969 of 972 contact
-//! frames within 2° (99.7 %), mean error +0.07°, sd 0.52°, worst 2.15°: the 2° holds
-//! for all but a few frames, which the contour's noise puts just beyond it.
+//! frames within 2° (99.7 %), mean error +0.07°, sd 0.52°, worst 2.15°. The three beyond 2°
+//! (2.06-2.15°) are at d = 10-20 µm, where the simulated free membrane rejoins the circle
+//! within the 50 px fit: on the true contour the fit reads 1.5-2.7° high there (exact from
+//! 30 µm on and at d = 0), and the tracked contour's noise adds the rest. A 35 px fit has no
+//! such bias but twice the noise (sd 1.1°, 76 frames beyond 2°).
 #![allow(clippy::unwrap_used)]
 
 use std::sync::OnceLock;

@@ -17,7 +17,7 @@
 //!    undeformed circle's tangents at the two edge lines, 0 on a centred axis), the circular
 //!    arc that meets the circle tangentially from inside at `J↑`: one curvature from the edge
 //!    to the shoulder, close to the circle's at first contact and tighter as the dimple
-//!    deepens (a shoulder of 0.4–0.5 r at d = 800 µm);
+//!    deepens (a radius of 0.50 r at d = 200 µm, 0.42 r at 800 µm);
 //! 3. the undeformed **arc** from `J↑` round the back (holding pipette side) to `J↓`;
 //! 4. the lower free membrane (mirror construction) and the lower half of the contact face.
 //!
@@ -273,7 +273,7 @@ fn push_arc(out: &mut Vec<V>, r: f64, from: f64, to: f64) {
 /// The upper free membrane from `edge` (included) leaving at angle `theta` to where it rejoins
 /// the circle of radius `r` (excluded); returns the rejoin polar angle. It is the circular arc
 /// that meets the circle tangentially from inside ([`push_tangent_arc`]): one curvature from
-/// the edge to the shoulder, nearly the circle's at first contact, about 2.4 times it at the
+/// the edge to the shoulder, nearly the circle's at first contact, 2.4 times it at the
 /// deepest dimple. Where the law asks for more than the circle's angle no such arc lies
 /// ahead, and a cubic Bézier rejoins the circle a shoulder beyond where the ray leaves it.
 fn push_free_membrane(out: &mut Vec<V>, r: f64, edge: V, theta: f64) -> f64 {
@@ -442,11 +442,44 @@ mod tests {
         }
     }
 
+    /// The radius of the upper free-membrane arc at `d_um`: the circle through three of its
+    /// points.
+    fn free_arc_radius(b: &Body, d_um: f64) -> f64 {
+        let m = b.membrane(d_um);
+        let local: Vec<V> = m
+            .contour
+            .iter()
+            .map(|p| V::new(p.x - b.centre.x, b.centre.y - p.y))
+            .collect();
+        let edge = local
+            .iter()
+            .position(|p| (p.y - b.axis_v() - b.half_width_px).abs() < 1e-9)
+            .unwrap();
+        let rejoin = (edge..local.len())
+            .find(|&i| (local[i].norm() - b.radius_px).abs() < 1e-9)
+            .unwrap();
+        let arc = &local[edge..rejoin];
+        let (p, q, s) = (arc[0], arc[arc.len() / 2], arc[arc.len() - 1]);
+        let det = 2.0 * cross(q - p, s - p);
+        let (pq, ps) = ((q - p).norm_squared(), (s - p).norm_squared());
+        let centre = p + V::new((s - p).y * pq - (q - p).y * ps, (q - p).x * ps - (s - p).x * pq) / det;
+        (p - centre).norm()
+    }
+
     #[test]
     fn the_free_membrane_is_an_arc_tangent_to_the_circle() {
         // Upper side at d = 200 µm: the points from the edge point to the rejoin point lie on
         // one circle (equidistant from its centre), which touches the embryo's from inside.
         let b = body();
+        // As the module docs say: half the radius at 200 µm, 0.42 r at the deepest.
+        for (d, rho_share) in [(200.0, [0.45, 0.55]), (800.0, [0.38, 0.46])] {
+            let rho = free_arc_radius(&b, d);
+            assert!(
+                rho > rho_share[0] * b.radius_px && rho < rho_share[1] * b.radius_px,
+                "d {d}: {rho} of {}",
+                b.radius_px
+            );
+        }
         let m = b.membrane(200.0);
         let local: Vec<V> = m
             .contour
