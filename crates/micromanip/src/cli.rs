@@ -187,6 +187,13 @@ pub struct DissectArgs {
     /// Cut at most this many of the selected cells.
     #[arg(long, default_value_t = 3)]
     pub max_cells: usize,
+    /// Follow a figure instead of cells, centred where the tool was calibrated: rectangle or
+    /// circle (the dissection paper's accuracy trial, its Fig. 8 g, h).
+    #[arg(long)]
+    pub trial: Option<String>,
+    /// Side of the trial rectangle or diameter of its circle, µm.
+    #[arg(long, default_value_t = 50.0, allow_negative_numbers = true)]
+    pub trial_size_um: f64,
     /// Path speed of the reference on straight stretches, µm/s.
     #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     pub speed_um_per_s: f64,

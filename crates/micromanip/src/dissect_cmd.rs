@@ -38,9 +38,13 @@
 //! point of the path (depth + the mount tilt, ≤ 2°, over the largest cell's extent). Without a
 //! measured direction the clearance grows by the slot on every side. Well-separated labels
 //! under 40 % of the median label are left out (fragments: a cut round one crosses its cell).
-//! Between cuts the tool moves 5 µm above the calibration plane (the tilt could otherwise
-//! dip a long transit into the section); a tip lost on the way is found again by the motion
-//! cue once before the run stops.
+//! When the cells are chosen automatically (`--cells separated`), a cell the planner refuses
+//! (its path would leave the image, a neighbour too close) gives way to the next largest
+//! candidate (`dissect_plan`; `report.json` lists it under `passed_over`); cells named with
+//! `--cells` keep their refusal. Between cuts the tool moves 5 µm above the calibration plane
+//! plus the tilt allowance below (the tilt could otherwise dip a long transit into the
+//! section); a tip lost on the way is found again by the motion cue once before the run
+//! stops.
 //!
 //! Seeds 1–20 at 640x512, `--max-cells 3` (39 selected, 3 refused by the planner, 36 cut):
 //! 34 intact (94.4 %), 2 damaged, both by segmentation errors (a mask missing a corner of its
@@ -49,21 +53,37 @@
 //! per cell (median, simulated), at most 23.6 s. Before these changes: 29 of 40 (72.5 %).
 //!
 //! ## The plane's height at each cut
-//! Across the default 1280x1024 view (208x166 µm) the mount's tilt (≤ 2°) moves the
-//! section's height at a cell by up to 3.5 µm from the calibration start's, more than the
-//! cut's depth: without correction the commanded 1.5 µm became −0.5 to 4.9 µm (seed 8, the
-//! trace's `true_depth_um`), and 20 seeds gave 45 of 59 cells intact (76.3 %), 10 not freed.
-//! So before each cut the tool comes down to 4 µm above the calibration plane and the focal
-//! plane is swept down past the apex (`tool_focus`): the focal height of the sharpest apex
-//! tells how far above the section it is here, and the tool goes down to the plane's height
-//! there. On seed 8 the true depths became 0.8–2.5, 0.7–2.6 and 1.6–3.2 µm (the tilt along a
-//! path still spreads them). Seeds 1–20 at 1280x1024, `--max-cells 3` (59 cut): 53 intact
-//! (89.8 %), 1 damaged, 2 not freed, 3 runs stopped safely on a lost tip (their remaining
-//! cells count as failures); true depth per cell 1.16–2.67 µm (mean 1.88: the sweep's peak
-//! sits a little low); path error mean 0.142 µm. At 640x512 nothing changed: 34/36 (94.4 %).
-//! A later fix carries the focal plane over from the cut into the transit (it restarted from
-//! the calibration plane's height and lost the tip): seeds 4, 14, 15 then cut 3/3 intact (2,
-//! 1, 2 before); the whole 20-seed run has not been repeated with it.
+//! Across the default 1280x1024 view (260x208 µm) the mount's tilt (≤ 2°) moves the
+//! section's height at a cell by up to `tan 2° · d` from the calibration start's, `d` the
+//! distance from it: 3.5 µm at 100 µm, more than the cut's depth. Without correction the
+//! commanded 1.5 µm became −0.5 to 4.9 µm (seed 8, the trace's `true_depth_um`), and 20 seeds
+//! gave 45 of 59 cells intact (76.3 %), 10 not freed. So before each cut the tool comes down to
+//! 4 µm above the calibration plane plus that allowance, and the focal plane is swept down
+//! from above the highest the apex can be (`tool_focus`): the focal height of the sharpest
+//! apex tells how far above the section it is here, and the tool goes down to the plane's
+//! height there. Transits, approaches and the sweep all carry the allowance for where they go
+//! (without it, seed 5's sweep started below an apex 4.1 µm off the start's plane, found no
+//! peak, cut too shallow and lost the tip). The focal plane is carried over from the cut into
+//! the transit (it restarted from the calibration plane's height and lost the tip).
+//!
+//! Seeds 1–20 at 1280x1024, `--max-cells 3` (2026-12-15): 60 cells cut (one refused cell
+//! passed over for the next, seed 9), 58 intact (96.7 %), 2 damaged, 0 not freed, no run
+//! stopped; path error mean of the per-cell means 0.166 µm (median 0.114); 23.1 s of simulated
+//! time per cell (median, at most 29.8 s). The damaged: seed 8 cell 15 (mask IoU 0.97, true
+//! depth 0.8–2.6 µm, path error 0.15 µm: cause not traced) and seed 9 cell 18 (cut 2.7–4.1 µm
+//! deep, path error 2.0 µm: the tracked tip 1–2 µm off the true one). Before the tilt
+//! allowance and the replacement of refused cells: 55 of 58 cut (94.8 %), seed 5 stopped on a
+//! lost tip, seed 9 cut only 2.
+//!
+//! ## Trial figures
+//! `--trial rectangle|circle` (`--trial-size-um`, default 50) follows the dissection paper's
+//! accuracy figures (its Fig. 8 g, h) instead of cells, centred where the tool was calibrated,
+//! through the same approach, focal sweep, lowering and MPC lap. Seed 7 (2026-12-15): circle
+//! path error mean 0.11 µm, max 0.55 µm; rectangle mean 0.17 µm, max 1.26 µm (the tracked tip
+//! sat 1.0-1.3 µm off the true one for about 30 frames on one side: the template slides over
+//! the tissue and the 1 µm odometry gate does not catch an offset that builds slowly). Both
+//! laps stopped at about 94 % on a lost tip, with the tool lifted and the report written, as
+//! the tip came back to the groove it started. The max ≤ 1 µm is not met there.
 //!
 //! ## Following
 //! Every frame: the tracker's tip (the NCC measurement, else the Kalman estimate), px →
@@ -95,7 +115,7 @@ use mm_calib::{
 };
 use mm_control::{sample_closed_path, Mpc, MpcParams, ReferenceParams};
 use mm_core::{Affine2, Frame, LabelImage, PixelFormat, Point2, Point3, Px, Um, Vector2, Vector3};
-use mm_plan::{well_separated_cells, PlanParams};
+use mm_plan::PlanParams;
 use mm_rig::{Command, Focus, Guarded, Manipulator};
 use mm_sim::{Outcome, Simulator};
 use mm_vision::segment::{segment, SegmentParams};
@@ -106,7 +126,10 @@ use serde_json::json;
 use crate::calibrate_cmd::{Rig, SEEK_SQUARE_SHARE_OF_VIEW};
 use crate::cli::{DissectArgs, SceneArgs};
 use crate::detect_cmd::detector_by_name;
-use crate::dissect_plan::{plan_cuts, CutGeometry, MAX_MOUNT_TILT_DEG, MIN_TURN_RADIUS_UM, NEEDLE_WIDTH_UM};
+use crate::dissect_plan::{
+    automatic_candidates, plan_cuts, trial_plan, CutGeometry, PlannedCuts, Trial, MAX_MOUNT_TILT_DEG,
+    MIN_TURN_RADIUS_UM, NEEDLE_WIDTH_UM,
+};
 use crate::dissect_report::{self, ErrorTrace};
 use crate::follow::{follower_for, FollowStep};
 use crate::inject::{parse_defocus, parse_fault};
@@ -169,10 +192,6 @@ const FOCUS_SWEEP_LOWEST_ABOVE_SECTION_UM: f64 = 0.5;
 /// Moves between cuts this far above the calibration plane plus the allowance at the farther
 /// end of the move, µm.
 const TRANSIT_LIFT_UM: f64 = 5.0;
-/// Well-separated labels smaller than this share of the median label are left out: at 40x
-/// they are mostly fragments of a cell the segmentation split, and a cut round a fragment
-/// crosses the rest of its cell.
-const MIN_AREA_SHARE_OF_MEDIAN: f64 = 0.4;
 
 /// Evaluates a fallible step of the cuts; an error ends them with its reason (the tool is
 /// stopped and the report written after the loop).
@@ -355,6 +374,13 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                 .collect::<Result<_>>()?,
         ),
     };
+    let trial = args.trial.as_deref().map(Trial::parse).transpose()?;
+    if trial.is_some() {
+        positive("--trial-size-um", Some(args.trial_size_um))?;
+        if requested.is_some() || args.masks.is_some() {
+            bail!("--trial follows a figure instead of cells: leave out --cells and --masks");
+        }
+    }
     let fault = args
         .sim_fault
         .as_deref()
@@ -442,9 +468,10 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     for _ in 0..SETTLE_FRAMES {
         rig.step()?;
     }
-    let labels = match masks {
-        Some(l) => l,
-        None => segment(&section, &SegmentParams::cells_40x())
+    let labels = match (masks, trial) {
+        (Some(l), _) => l,
+        (None, Some(_)) => LabelImage::zeros(section.width(), section.height())?,
+        (None, None) => segment(&section, &SegmentParams::cells_40x())
             .context("segmenting the first frame")?
             .relabelled_sequential(),
     };
@@ -457,56 +484,52 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         MIN_TURN_RADIUS_UM / plan_um_per_px,
     );
     params.validate().context("planning parameters")?;
-    let requested_none = requested.is_none();
-    let cells = match requested {
-        Some(ids) => ids,
+    // Order the cuts from where the calibrated map puts the tool now.
+    let tip_px = Some(calibration.image_from_robot * start.xy());
+    let planned = match trial {
+        Some(t) => PlannedCuts {
+            plan: trial_plan(
+                t,
+                args.trial_size_um,
+                start.xy(),
+                &calibration.image_from_robot,
+                &params,
+                (labels.width(), labels.height()),
+                tip_px,
+            )?,
+            slot_um: 0.0,
+            clearance_um: args.clearance_um,
+            passed_over: Vec::new(),
+        },
         None => {
-            // Largest first, fragments left out (see MIN_AREA_SHARE_OF_MEDIAN).
-            let stats = labels.stats();
-            let mut areas: Vec<usize> = stats.values().map(|s| s.area).collect();
-            areas.sort_unstable();
-            let median_area = areas.get(areas.len() / 2).copied().unwrap_or(0) as f64;
-            let mut ids = well_separated_cells(&labels, &params)?;
-            let before = ids.len();
-            ids.retain(|id| {
-                stats
-                    .get(id)
-                    .is_some_and(|s| s.area as f64 >= MIN_AREA_SHARE_OF_MEDIAN * median_area)
-            });
-            if ids.len() < before {
-                eprintln!(
-                    "left out {} well-separated labels under {:.0} % of the median area (fragments)",
-                    before - ids.len(),
-                    100.0 * MIN_AREA_SHARE_OF_MEDIAN
+            let requested_none = requested.is_none();
+            let cells = match requested {
+                Some(ids) => ids,
+                None => automatic_candidates(&labels, &params)?,
+            };
+            if cells.is_empty() {
+                bail!(
+                    "no well-separated cell in the segmentation ({} labels); nothing to cut",
+                    labels.max_label()
                 );
             }
-            ids.sort_by_key(|id| std::cmp::Reverse(stats.get(id).map_or(0, |s| s.area)));
-            ids
+            let geometry = CutGeometry {
+                um_per_px: plan_um_per_px,
+                depth_um,
+                clearance_um: args.clearance_um,
+                elevation_deg,
+            };
+            plan_cuts(
+                &labels,
+                cells,
+                args.max_cells,
+                requested_none,
+                &geometry,
+                shank.as_ref(),
+                tip_px,
+            )?
         }
     };
-    if cells.is_empty() {
-        bail!(
-            "no well-separated cell in the segmentation ({} labels); nothing to cut",
-            labels.max_label()
-        );
-    }
-    // Order the cuts from where the calibrated map puts the tool now.
-    let geometry = CutGeometry {
-        um_per_px: plan_um_per_px,
-        depth_um,
-        clearance_um: args.clearance_um,
-        elevation_deg,
-    };
-    let tip_px = Some(calibration.image_from_robot * start.xy());
-    let planned = plan_cuts(
-        &labels,
-        cells,
-        args.max_cells,
-        requested_none,
-        &geometry,
-        shank.as_ref(),
-        tip_px,
-    )?;
     let (the_plan, slot_um, clearance_um) = (planned.plan, planned.slot_um, planned.clearance_um);
     let robot = the_plan.to_robot(&robot_from_image);
     eprintln!(
@@ -930,6 +953,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         "labels": labels.max_label(),
         "selected": the_plan.selected,
         "refused": the_plan.refused.iter().map(|r| json!({"cell": r.cell, "reason": r.reason.to_string()})).collect::<Vec<_>>(),
+        "trial": args.trial.as_ref().map(|t| json!({"figure": t, "size_um": args.trial_size_um})),
         "passed_over": planned.passed_over.iter().map(|(cell, reason)| json!({"cell": cell, "reason": reason})).collect::<Vec<_>>(),
         "cut_depth_um_below_plane": PLANE_ABOVE_SECTION_UM + depth_um,
         "slot": json!({

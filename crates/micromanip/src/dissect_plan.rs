@@ -1,10 +1,14 @@
 //! The planning step of `dissect`: the slot the needle ploughs, the keep-out it sweeps, the
 //! cuts planned and verified; for an automatic selection, a cell the planner refuses gives way
-//! to the next candidate.
+//! to the next candidate. Or, for `--trial`, the dissection paper's accuracy figures (its
+//! Fig. 8 g, h: a 50 µm rectangle and circle) as the one path to follow.
 
-use anyhow::{bail, Result};
-use mm_core::{LabelImage, Point2, Px, Vector2};
-use mm_plan::{plan, swept_for_slot, verify_plan, Plan, PlanParams, Selection};
+use anyhow::{bail, Context, Result};
+use mm_core::{Affine2, LabelImage, Point2, Px, Um, Vector2};
+use mm_plan::{
+    path_from_outline, plan, swept_for_slot, verify_plan, well_separated_cells, PathSource, Plan, PlanParams,
+    Selection,
+};
 use mm_vision::tool_axis::ShankDirection;
 
 /// Needle width and smallest turn radius the planner keeps, µm (as `plan`'s defaults; the
@@ -89,6 +93,133 @@ pub fn plan_cuts(
             });
         }
     }
+}
+
+/// Well-separated labels smaller than this share of the median label are left out: at 40x
+/// they are mostly fragments of a cell the segmentation split, and a cut round a fragment
+/// crosses the rest of its cell.
+pub const MIN_AREA_SHARE_OF_MEDIAN: f64 = 0.4;
+
+/// The cells an automatic selection may cut, largest first: the well-separated labels,
+/// fragments (under [`MIN_AREA_SHARE_OF_MEDIAN`] of the median label) left out.
+pub fn automatic_candidates(labels: &LabelImage, params: &PlanParams) -> Result<Vec<u32>> {
+    let stats = labels.stats();
+    let mut areas: Vec<usize> = stats.values().map(|s| s.area).collect();
+    areas.sort_unstable();
+    let median_area = areas.get(areas.len() / 2).copied().unwrap_or(0) as f64;
+    let mut ids = well_separated_cells(labels, params)?;
+    let before = ids.len();
+    ids.retain(|id| {
+        stats
+            .get(id)
+            .is_some_and(|s| s.area as f64 >= MIN_AREA_SHARE_OF_MEDIAN * median_area)
+    });
+    if ids.len() < before {
+        eprintln!(
+            "left out {} well-separated labels under {:.0} % of the median area (fragments)",
+            before - ids.len(),
+            100.0 * MIN_AREA_SHARE_OF_MEDIAN
+        );
+    }
+    ids.sort_by_key(|id| std::cmp::Reverse(stats.get(id).map_or(0, |s| s.area)));
+    Ok(ids)
+}
+
+/// A figure the tool follows instead of cells (`--trial`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Trial {
+    /// A square, `size` on a side.
+    Rectangle,
+    /// A circle, `size` across.
+    Circle,
+}
+
+impl Trial {
+    /// `rectangle` or `circle`; the error names the flag.
+    pub fn parse(text: &str) -> Result<Self> {
+        match text {
+            "rectangle" => Ok(Self::Rectangle),
+            "circle" => Ok(Self::Circle),
+            other => bail!("--trial {other:?}: expected rectangle or circle"),
+        }
+    }
+
+    /// The outline, robot frame, centred on `centre`, vertices at most 0.5 µm apart.
+    fn outline_um(self, size_um: f64, centre: Point2<Um>) -> Vec<Point2<Um>> {
+        let h = 0.5 * size_um;
+        let n = ((4.0 * size_um / 0.5).ceil() as usize).max(16);
+        (0..n)
+            .map(|k| {
+                let t = k as f64 / n as f64;
+                let (dx, dy) = match self {
+                    Self::Circle => {
+                        let a = t * std::f64::consts::TAU;
+                        (h * a.cos(), h * a.sin())
+                    }
+                    Self::Rectangle => {
+                        // Perimeter parameter over the four sides, counter-clockwise from (−h, −h).
+                        let s = 4.0 * t;
+                        let f = 2.0 * h * s.fract();
+                        match s as usize {
+                            0 => (-h + f, -h),
+                            1 => (h, -h + f),
+                            2 => (h - f, h),
+                            _ => (-h, h - f),
+                        }
+                    }
+                };
+                Point2::new(centre.x + dx, centre.y + dy)
+            })
+            .collect()
+    }
+}
+
+/// The plan for a trial figure `size_um` across centred on `centre` (robot frame), through
+/// the calibrated `image_from_robot`: one path (cell id 1, manual), checked to lie inside the
+/// image.
+pub fn trial_plan(
+    trial: Trial,
+    size_um: f64,
+    centre: Point2<Um>,
+    image_from_robot: &Affine2<Px, Um>,
+    params: &PlanParams,
+    image_size: (u32, u32),
+    tip_px: Option<Point2<Px>>,
+) -> Result<Plan> {
+    let outline: Vec<Point2<Px>> = trial
+        .outline_um(size_um, centre)
+        .into_iter()
+        .map(|p| *image_from_robot * p)
+        .collect();
+    let (w, h) = (f64::from(image_size.0), f64::from(image_size.1));
+    if let Some(p) = outline
+        .iter()
+        .find(|p| !(p.x >= 0.0 && p.y >= 0.0 && p.x <= w - 1.0 && p.y <= h - 1.0))
+    {
+        bail!(
+            "--trial-size-um {size_um}: the figure leaves the {}x{} image at ({:.0}, {:.0}) px",
+            image_size.0,
+            image_size.1,
+            p.x,
+            p.y
+        );
+    }
+    let path = path_from_outline(
+        1,
+        PathSource::Manual,
+        &outline,
+        params.control_spacing_px,
+        params.sample_spacing_px,
+    )
+    .context("the trial figure is too small for a path")?;
+    Ok(Plan::assemble(
+        *params,
+        image_size,
+        vec![1],
+        vec![path],
+        Vec::new(),
+        tip_px,
+    ))
 }
 
 /// One planning pass over `cells`.

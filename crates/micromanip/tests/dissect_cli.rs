@@ -6,7 +6,8 @@
 //! - seed 7, one cell (this test): intact, mask IoU 0.94, path error mean ≈ 0.1 µm.
 //! - seeds 1–20, `--max-cells 3` (36 cells cut): 34 intact (94.4 %; target ≥ 95 %), 2
 //!   damaged by segmentation errors, none not freed, no run stopped; path error mean of the
-//!   per-cell means 0.156 µm (target ≤ 0.3 µm), worst 1.15 µm. See the `dissect_cmd` docs.
+//!   per-cell means 0.156 µm (target ≤ 0.3 µm), worst 1.15 µm. At the default 1280x1024
+//!   (2026-12-15): 58 of 60 intact (96.7 %). See the `dissect_cmd` docs.
 
 #![allow(clippy::unwrap_used)] // test code: a panic is the failure report
 
@@ -52,6 +53,34 @@ fn refuses_a_scene_without_a_section() {
     let o = micromanip(&["dissect", "--sim", "dfts", "--out", out.to_str().unwrap()]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("no section"), "{}", stderr(&o));
+}
+
+#[test]
+fn trial_arguments_are_checked_before_anything_moves() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("d");
+    let out = out.to_str().unwrap();
+    for (extra, says) in [
+        (
+            &["--trial", "triangle"][..],
+            "--trial \"triangle\": expected rectangle or circle",
+        ),
+        (
+            &["--trial", "circle", "--cells", "3"][..],
+            "leave out --cells and --masks",
+        ),
+        (
+            &["--trial", "circle", "--trial-size-um", "-5"][..],
+            "--trial-size-um",
+        ),
+    ] {
+        let mut args = vec!["dissect", "--sim", "tissue", "--out", out];
+        args.extend_from_slice(extra);
+        let o = micromanip(&args);
+        assert!(!o.status.success(), "{extra:?}");
+        assert!(stderr(&o).contains(says), "{extra:?}: {}", stderr(&o));
+        assert!(!std::path::Path::new(out).join("report.json").exists());
+    }
 }
 
 /// Runs `dissect` on seed 7 at 640x512 for one cell with `extra` arguments; the folder (kept

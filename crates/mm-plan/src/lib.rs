@@ -109,7 +109,7 @@ pub use error::PlanError;
 pub use manual::{manual_outline_labels, plan_manual};
 pub use order::{cut_order, travel_length, Step, Transit};
 pub use params::PlanParams;
-pub use path::{CellPath, PathSource};
+pub use path::{path_from_outline, CellPath, PathSource};
 pub use planner::{plan, well_separated_cells, Plan, Selection};
 pub use refusal::{Refusal, RefusalReason};
 pub use robot::{RobotCut, RobotPlan, RobotTransit};

@@ -61,8 +61,9 @@ impl CellPath {
 
 /// The path through an outline (closed polyline, any orientation): uniform resampling to
 /// control points every ≈ `control_spacing_px` (Algorithm 1, `Sample`), then the B-spline
-/// (`BezierSpline`), oriented clockwise and started at its topmost point.
-pub(crate) fn path_from_outline(
+/// (`BezierSpline`), oriented clockwise and started at its topmost point. `None` when the
+/// outline is too short for a spline.
+pub fn path_from_outline(
     cell: u32,
     source: PathSource,
     outline: &[Point2<Px>],
