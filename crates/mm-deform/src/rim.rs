@@ -231,10 +231,11 @@ impl RimRefiner {
     }
 
     /// Sub-pixel index of the rim along the search: the minimum of the samples less the line
-    /// through the search's ends, when the raw minimum is `min_contrast` darker than both ends,
-    /// the detrended one as far below their line, interior, with valid neighbours. Across the rim the background slopes
-    /// (darker interior, brighter medium, a dark pipette wall nearby); a dark line on a slope
-    /// has its minimum pulled downhill, by 0.1-0.2 px here, which the line removes.
+    /// through the search's ends, when the raw minimum is `min_contrast` darker than both
+    /// ends, the detrended one as far below their line, interior, with valid neighbours.
+    /// Across the rim the background slopes (darker interior, brighter medium, a dark pipette
+    /// wall nearby); a dark line on a slope has its minimum pulled downhill, by 0.1-0.2 px
+    /// here, which the line removes.
     fn minimum(&mut self, params: &RimParams) -> Option<f64> {
         let s = &mut self.samples;
         let i0 = s.iter().position(|v| !v.is_nan())?;
