@@ -91,6 +91,10 @@ pub struct DeformArgs {
     /// Outer diameter of the injection pipette, µm.
     #[arg(long, default_value_t = 100.0)]
     pub pipette_outer_diameter_um: f64,
+    /// The curve fitted to the membrane at each pipette edge for the dimple angle: circle
+    /// (over 4–50 px) or the paper's quadratic (over 4–25 px, its best window here).
+    #[arg(long, default_value = "circle")]
+    pub dimple_fit: String,
     /// Write an overlay image every this many frames (and the last).
     #[arg(long, default_value_t = 10)]
     pub overlay_every: u32,

@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use mm_core::{Frame, ImageView, PixelFormat, Point2, Px};
 use mm_deform::contour::mean_distance_to_polygon;
+use mm_deform::dimple::DimpleModel;
 use mm_deform::regress::{fit_eq2, fit_eq3, Regression};
 use mm_deform::{DeformTracker, FrameResult, TrackerConfig};
 use mm_sim::embryo::{default_displacements_um, EmbryoConfig, EmbryoScene};
@@ -38,6 +39,9 @@ use crate::svg_plot::{plot, Series, Style, PALETTE};
 const APPROACH_UM: [f64; 2] = [-100.0, -50.0];
 /// Embryo radii searched, µm (zebrafish, with chorion).
 const RADIUS_RANGE_UM: [f64; 2] = [180.0, 480.0];
+/// The paper's quadratic fits the membrane this far from each edge, px: its best window on the
+/// simulator (`mm-deform/tests/accuracy_on_sim.rs`).
+const QUADRATIC_FIT_LENGTH_PX: f64 = 25.0;
 /// Progress line every this many frames.
 const PROGRESS_EVERY: usize = 20;
 
@@ -266,8 +270,16 @@ pub fn run(args: &DeformArgs) -> Result<()> {
     if args.overlay_every == 0 {
         bail!("--overlay-every must be at least 1");
     }
-    let tracker_config =
+    let mut tracker_config =
         TrackerConfig::for_optics(um_per_px, args.pipette_outer_diameter_um, RADIUS_RANGE_UM);
+    match args.dimple_fit.as_str() {
+        "circle" => {}
+        "quadratic" => {
+            tracker_config.dimple.model = DimpleModel::Quadratic;
+            tracker_config.dimple.fit_length_px = QUADRATIC_FIT_LENGTH_PX;
+        }
+        other => bail!("--dimple-fit {other:?}: expected circle or quadratic"),
+    }
     tracker_config
         .validate()
         .context("deformation tracker configuration")?;
@@ -440,6 +452,7 @@ pub fn run(args: &DeformArgs) -> Result<()> {
     let report = json!({
         "source": what,
         "um_per_px": um_per_px,
+        "dimple_fit": {"model": args.dimple_fit, "fit_length_px": tracker_config.dimple.fit_length_px},
         "frames": rows.len(),
         "embryos": embryo_count,
         "measured_frames": measured.len(),

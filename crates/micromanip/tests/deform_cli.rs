@@ -128,6 +128,40 @@ fn bad_input_names_what_is_wrong() {
     let o = micromanip(&["deform", "--sim", "embryo", "--config", &cfg, "--out", &out]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("radius_um"), "{}", stderr(&o));
+    let o = micromanip(&[
+        "deform",
+        "--sim",
+        "embryo",
+        "--dimple-fit",
+        "spline",
+        "--out",
+        &out,
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--dimple-fit \"spline\""), "{}", stderr(&o));
+}
+
+#[test]
+fn the_papers_quadratic_can_be_chosen() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("q");
+    let o = micromanip(&[
+        "deform",
+        "--sim",
+        "embryo",
+        "--dimple-fit",
+        "quadratic",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = report(&out);
+    assert_eq!(r["dimple_fit"]["model"], "quadratic");
+    assert_eq!(r["dimple_fit"]["fit_length_px"], 25.0);
+    // Noisier than the circle (mm-deform's survey: 67 % of frames within 2°), but measured.
+    assert_eq!(r["measured_frames"], 81, "{}", r["failures_by_reason"]);
+    let mean = r["accuracy"]["alpha_abs_error_deg"]["mean"].as_f64().unwrap();
+    assert!(mean < 3.0, "{mean}");
 }
 
 #[test]

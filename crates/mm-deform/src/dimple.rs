@@ -9,7 +9,8 @@
 //! point gives `180° + 2 asin(w/r)`, a V-shaped dimple its opening angle.
 //!
 //! The paper fits a quadratic to the control points of the contact area and takes its
-//! tangents at the pipette edges. Here, on each side, the free-membrane points at
+//! tangents at the pipette edges ([`DimpleModel::Quadratic`] does that, for reproducing its
+//! numbers). By default, on each side, the free-membrane points at
 //! `skip_px ≤ |p − E| ≤ fit_length_px` from the contour's crossing `E` are fitted by a
 //! circle (a line when the membrane is straight), and the ray is the circle's tangent where
 //! it crosses the edge line. The circle is the quadratic's own aim, made exact: a parabola
@@ -35,6 +36,19 @@ use mm_core::{Point2, Px};
 
 use crate::error::{check_range, DeformError};
 
+/// The curve fitted to the free membrane next to each edge.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DimpleModel {
+    /// A circle (a line when straight), Gauss–Newton with one outlier pass: the default.
+    #[default]
+    Circle,
+    /// The paper's quadratic `v = a + b·u + c·u²` in the chord frame, least squares, no
+    /// outlier pass: for reproducing its numbers. Use it over a shorter window (on the
+    /// simulator 4–25 px does best: 67 % of frames within 2°, sd 1.8°).
+    Quadratic,
+}
+
 /// Parameters of the tangent fit.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DimpleParams {
@@ -42,6 +56,8 @@ pub struct DimpleParams {
     pub skip_px: f64,
     /// Free-membrane points up to this far from the edge point are fitted, px.
     pub fit_length_px: f64,
+    /// The curve fitted.
+    pub model: DimpleModel,
 }
 
 impl Default for DimpleParams {
@@ -49,6 +65,7 @@ impl Default for DimpleParams {
         Self {
             skip_px: 4.0,
             fit_length_px: 50.0,
+            model: DimpleModel::Circle,
         }
     }
 }
@@ -199,16 +216,20 @@ impl DimpleFitter {
         if self.points.len() < MIN_FIT_POINTS {
             return None;
         }
-        let mut fit = anchored_start(&self.points)?;
-        fit = gauss_newton(&self.points, fit, ITERATIONS)?;
-        if self.drop_outliers(&fit) {
-            fit = gauss_newton(&self.points, fit, ITERATIONS)?;
-        }
-        // Where the fitted membrane crosses the edge line: in the chord frame the line is
-        // `u·chord_y + v·normal_y = line_y − crossing.y = 0`.
-        let s = fit.crossing_arc(chord[1], normal[1])?;
-        let (pu, pv) = fit.point(s);
-        let heading = fit.theta + fit.kappa * s;
+        // Where the fitted membrane crosses the edge line, and its heading there: in the chord
+        // frame the line is `u·chord_y + v·normal_y = line_y − crossing.y = 0`.
+        let ((pu, pv), heading) = match params.model {
+            DimpleModel::Circle => {
+                let mut fit = anchored_start(&self.points)?;
+                fit = gauss_newton(&self.points, fit, ITERATIONS)?;
+                if self.drop_outliers(&fit) {
+                    fit = gauss_newton(&self.points, fit, ITERATIONS)?;
+                }
+                let s = fit.crossing_arc(chord[1], normal[1])?;
+                (fit.point(s), fit.theta + fit.kappa * s)
+            }
+            DimpleModel::Quadratic => quadratic_crossing(&self.points, chord[1], normal[1])?,
+        };
         // The same curve traversed backwards fits as well: the ray leaves the pipette (+u).
         let (hu, hv) = if heading.cos() >= 0.0 {
             (heading.cos(), heading.sin())
@@ -407,6 +428,37 @@ fn gauss_newton(points: &[[f64; 2]], mut fit: ArcFit, iterations: usize) -> Opti
     (fit.c.is_finite() && fit.theta.is_finite() && fit.kappa.is_finite()).then_some(fit)
 }
 
+/// The least-squares quadratic `v = a + b·u + c·u²` through `points`: where it crosses
+/// `u·gu + v·gv = 0` nearest `u = 0` (Newton) and its heading there.
+fn quadratic_crossing(points: &[[f64; 2]], gu: f64, gv: f64) -> Option<((f64, f64), f64)> {
+    let mut m = [[0.0f64; 3]; 3];
+    let mut r = [0.0f64; 3];
+    for p in points {
+        let z = [1.0, p[0], p[0] * p[0]];
+        for (row, zr) in m.iter_mut().zip(z) {
+            for (x, zc) in row.iter_mut().zip(z) {
+                *x += zr * zc;
+            }
+        }
+        for (x, zr) in r.iter_mut().zip(z) {
+            *x += zr * p[1];
+        }
+    }
+    let [a, b, c] = solve3(m, r)?;
+    let mut u = 0.0;
+    for _ in 0..8 {
+        let f = u * gu + (a + b * u + c * u * u) * gv;
+        let df = gu + (b + 2.0 * c * u) * gv;
+        if df.abs() < 1e-12 {
+            return None;
+        }
+        u -= f / df;
+    }
+    let v = a + b * u + c * u * u;
+    let slope = b + 2.0 * c * u;
+    (u.is_finite() && v.is_finite()).then(|| ((u, v), slope.atan()))
+}
+
 /// Solves a 3×3 system by Gaussian elimination with partial pivoting; `None` when singular.
 fn solve3(mut m: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> {
     let scale = m.iter().flatten().fold(0.0f64, |a, x| a.max(x.abs()));
@@ -472,6 +524,23 @@ mod tests {
     }
 
     #[test]
+    fn the_papers_quadratic_reads_a_circle_and_a_v() {
+        let quadratic = DimpleParams {
+            model: DimpleModel::Quadratic,
+            ..DimpleParams::default()
+        };
+        // On a circle of 78 px the parabola over 4-50 px bends differently: a small bias.
+        let (r, w) = (78.2, 12.5);
+        let a = dimple_angle(&circle(100.0, 100.0, r, 0.5), 100.0, w, 100.0 + r, &quadratic).unwrap();
+        let want = 180.0 + 2.0 * (w / r).asin().to_degrees();
+        assert!((a.alpha_deg - want).abs() < 1.5, "{} vs {want}", a.alpha_deg);
+        assert!((a.alpha_deg - want).abs() > 0.01, "a parabola is not a circle");
+        let config: DimpleParams =
+            serde_json::from_str(r#"{"skip_px": 4, "fit_length_px": 50, "model": "quadratic"}"#).unwrap();
+        assert_eq!(config, quadratic);
+    }
+
+    #[test]
     fn an_inset_contour_is_measured_as_the_curve_it_is() {
         // The rim found in an image lies a fraction of a pixel inside the membrane: a
         // concentric contour 0.3 px smaller, against the larger circle's pipette, gives its own
@@ -513,6 +582,12 @@ mod tests {
         push_line(top, (50.0, 100.0 - w), 1.0);
         let a = dimple_angle(&contour, 100.0, w, 50.0, &DimpleParams::default()).unwrap();
         assert!((a.alpha_deg - 60.0).abs() < 1e-6, "{}", a.alpha_deg);
+        let quadratic = DimpleParams {
+            model: DimpleModel::Quadratic,
+            ..DimpleParams::default()
+        };
+        let q = dimple_angle(&contour, 100.0, w, 50.0, &quadratic).unwrap();
+        assert!((q.alpha_deg - 60.0).abs() < 1e-6, "{}", q.alpha_deg);
         assert!(a.upper_ray[0] > 0.0 && a.upper_ray[1] < 0.0, "{:?}", a.upper_ray);
         // One wall point 3 px off (a glitch of the contour) is dropped.
         let glitch = contour

@@ -10,13 +10,16 @@
 //! (2.06-2.15°) are at d = 10-20 µm, where the simulated free membrane rejoins the circle
 //! within the 50 px fit: on the true contour the fit reads 1.5-2.7° high there (exact from
 //! 30 µm on and at d = 0), and the tracked contour's noise adds the rest. A 35 px fit has no
-//! such bias but twice the noise (sd 1.1°, 76 frames beyond 2°).
+//! such bias but twice the noise (sd 1.1°, 76 frames beyond 2°). The paper's quadratic
+//! (`DimpleModel::Quadratic`) at its best window, 4-25 px: 66.7 % within 2°, mean +0.89°,
+//! sd 1.78°, worst 6.4°.
 #![allow(clippy::unwrap_used)]
 
 use std::sync::OnceLock;
 
 use mm_core::{Frame, PixelFormat};
 use mm_deform::contour::mean_distance_to_polygon;
+use mm_deform::dimple::DimpleModel;
 use mm_deform::regress::fit_eq2;
 use mm_deform::{DeformTracker, TrackerConfig};
 use mm_sim::embryo::{default_displacements_um, AlphaLaw, EmbryoConfig, EmbryoScene};
@@ -43,8 +46,12 @@ struct Run {
 }
 
 fn run(seed: u64) -> Run {
+    run_with(seed, TrackerConfig::default())
+}
+
+fn run_with(seed: u64, config: TrackerConfig) -> Run {
     let mut scene = EmbryoScene::new(EmbryoConfig::default(), seed).unwrap();
-    let mut tracker = DeformTracker::new(TrackerConfig::default()).unwrap();
+    let mut tracker = DeformTracker::new(config).unwrap();
     let mut frame = Frame::new(1, 1, PixelFormat::Gray8).unwrap();
     let ds = PRE_CONTACT_UM.iter().copied().chain(default_displacements_um());
     let frames = ds
@@ -168,21 +175,38 @@ fn angle_errors(r: &Run) -> Vec<f64> {
         .collect()
 }
 
-/// Twelve embryos, every contact frame: the distribution the module docs quote.
+/// Twelve embryos, every contact frame: the distribution the module docs quote, for the
+/// default circle fit and for the paper's quadratic.
 #[test]
 #[ignore = "survey of 12 embryos (about a minute); run with --ignored"]
 fn angle_survey() {
-    let errors: Vec<f64> = SURVEY_SEEDS.flat_map(|seed| angle_errors(&run(seed))).collect();
-    let n = errors.len() as f64;
-    let mean = errors.iter().sum::<f64>() / n;
-    let sd = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
-    let within = errors.iter().filter(|e| e.abs() <= 2.0).count();
-    let worst = errors.iter().fold(0.0f64, |w, e| w.max(e.abs()));
-    eprintln!("{within} of {n} frames within 2 deg; mean {mean:+.2}, sd {sd:.2}, worst {worst:.2}");
+    let survey = |model: DimpleModel, fit_length_px: f64| {
+        let mut config = TrackerConfig::default();
+        config.dimple.model = model;
+        config.dimple.fit_length_px = fit_length_px;
+        let errors: Vec<f64> = SURVEY_SEEDS
+            .flat_map(|seed| angle_errors(&run_with(seed, config)))
+            .collect();
+        let n = errors.len() as f64;
+        let mean = errors.iter().sum::<f64>() / n;
+        let sd = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let within = errors.iter().filter(|e| e.abs() <= 2.0).count() as f64 / n;
+        let worst = errors.iter().fold(0.0f64, |w, e| w.max(e.abs()));
+        eprintln!(
+            "{model:?} over {fit_length_px} px: {:.1} % of {n} frames within 2 deg; mean {mean:+.2}, sd {sd:.2}, worst {worst:.2}",
+            100.0 * within
+        );
+        (within, mean, worst)
+    };
+    let (within, _, worst) = survey(DimpleModel::Circle, TrackerConfig::default().dimple.fit_length_px);
+    assert!(within >= 0.99 && worst < 3.0, "{within}, worst {worst}");
+    // The paper's quadratic does best over 4-25 px (15, 20, 30 px: 21 %, 50 %, 36 % within 2°).
+    let (q_within, q_mean, _) = survey(DimpleModel::Quadratic, 25.0);
     assert!(
-        within as f64 >= 0.99 * n && worst < 3.0,
-        "{within}/{n}, worst {worst}"
+        q_within < within,
+        "the quadratic {q_within} vs the circle {within}"
     );
+    assert!(q_within > 0.5 && q_mean.abs() < 2.0, "{q_within}, mean {q_mean}");
 }
 
 /// The regression of eq. 2 on one embryo's measured angles (every contact frame) against its
