@@ -83,7 +83,11 @@
 //! sat 1.0-1.3 µm off the true one for about 30 frames on one side: the template slides over
 //! the tissue and the 1 µm odometry gate does not catch an offset that builds slowly). Both
 //! laps stopped at about 94 % on a lost tip, with the tool lifted and the report written, as
-//! the tip came back to the groove it started. The max ≤ 1 µm is not met there.
+//! the tip came back to the groove it started. Circle on seed 11: the whole lap, mean 0.11 µm,
+//! max 0.58 µm. Circle on seed 3: the whole lap but mean 1.21 µm, max 2.19 µm: the tracked tip
+//! sat 1.5 µm off the true apex for the whole lap although the calibration's residual at the
+//! plane was 0.04 µm (the tip's image changes once the apex is in the section). The issue's
+//! max ≤ 1 µm is not met on these figures.
 //!
 //! ## Following
 //! Every frame: the tracker's tip (the NCC measurement, else the Kalman estimate), px →
