@@ -716,37 +716,12 @@ impl SimConfig {
 
     /// Reads a TOML file laid over the scene's defaults.
     pub fn load(scene: Scene, path: &Path) -> Result<SimConfig, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
-            message: e.to_string(),
-            path: path.to_path_buf(),
-        })?;
-        Self::from_toml_str(scene, &text).map_err(|e| match e {
-            ConfigError::Syntax { message, .. } => ConfigError::Syntax {
-                message,
-                path: path.to_path_buf(),
-            },
-            other => ConfigError::InFile {
-                source: Box::new(other),
-                path: path.to_path_buf(),
-            },
-        })
+        read_config_file(path, |text| Self::from_toml_str(scene, text))
     }
 
     /// Parses TOML text laid over the scene's defaults, then validates.
     pub fn from_toml_str(scene: Scene, text: &str) -> Result<SimConfig, ConfigError> {
-        let user: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax {
-            message: e.to_string(),
-            path: PathBuf::new(),
-        })?;
-        let mut merged = Self::for_scene(scene).to_table();
-        merge_checked(&mut merged, &user, "")?;
-        let config: SimConfig = toml::Value::Table(merged)
-            .try_into()
-            .map_err(|e: toml::de::Error| ConfigError::Invalid {
-                key: "(file)".into(),
-                value: String::new(),
-                reason: e.to_string(),
-            })?;
+        let config: SimConfig = overlay_toml(Self::for_scene(scene).to_table(), text)?;
         config.validate()?;
         Ok(config)
     }
@@ -886,6 +861,47 @@ fn type_name(v: &toml::Value) -> &'static str {
 /// Lays `user` over `base`, refusing keys `base` lacks and values of another type.
 /// Lays `user` over `base`, refusing keys `base` lacks and values of another type, so errors
 /// carry the dotted key (serde's own messages name only the last part).
+/// Reads the TOML file at `path` and parses it with `parse`; errors name the file.
+pub(crate) fn read_config_file<T>(
+    path: &Path,
+    parse: impl FnOnce(&str) -> Result<T, ConfigError>,
+) -> Result<T, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+        message: e.to_string(),
+        path: path.to_path_buf(),
+    })?;
+    parse(&text).map_err(|e| match e {
+        ConfigError::Syntax { message, .. } => ConfigError::Syntax {
+            message,
+            path: path.to_path_buf(),
+        },
+        other => ConfigError::InFile {
+            source: Box::new(other),
+            path: path.to_path_buf(),
+        },
+    })
+}
+
+/// `text` (TOML) laid over `defaults` with every key and type checked ([`merge_checked`]),
+/// deserialised; not yet validated.
+pub(crate) fn overlay_toml<T: serde::de::DeserializeOwned>(
+    mut defaults: toml::Table,
+    text: &str,
+) -> Result<T, ConfigError> {
+    let user: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax {
+        message: e.to_string(),
+        path: PathBuf::new(),
+    })?;
+    merge_checked(&mut defaults, &user, "")?;
+    toml::Value::Table(defaults)
+        .try_into()
+        .map_err(|e: toml::de::Error| ConfigError::Invalid {
+            key: "(file)".into(),
+            value: String::new(),
+            reason: e.to_string(),
+        })
+}
+
 pub(crate) fn merge_checked(
     base: &mut toml::Table,
     user: &toml::Table,

@@ -5,7 +5,7 @@
 //! a value of the wrong type is rejected naming the dotted key, and every number is checked
 //! against its documented range ([`EMBRYO_KEYS`]) and the cross-key rules (`validate.rs`).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
@@ -303,37 +303,12 @@ impl EmbryoConfig {
 
     /// Reads a TOML file laid over the defaults; errors name the file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
-            message: e.to_string(),
-            path: path.to_path_buf(),
-        })?;
-        Self::from_toml_str(&text).map_err(|e| match e {
-            ConfigError::Syntax { message, .. } => ConfigError::Syntax {
-                message,
-                path: path.to_path_buf(),
-            },
-            other => ConfigError::InFile {
-                source: Box::new(other),
-                path: path.to_path_buf(),
-            },
-        })
+        crate::config::read_config_file(path, Self::from_toml_str)
     }
 
     /// Parses TOML text laid over the defaults, then validates.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let user: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax {
-            message: e.to_string(),
-            path: PathBuf::new(),
-        })?;
-        let mut merged = Self::default().to_table();
-        crate::config::merge_checked(&mut merged, &user, "")?;
-        let config: Self = toml::Value::Table(merged)
-            .try_into()
-            .map_err(|e: toml::de::Error| ConfigError::Invalid {
-                key: "(file)".into(),
-                value: String::new(),
-                reason: e.to_string(),
-            })?;
+        let config: Self = crate::config::overlay_toml(Self::default().to_table(), text)?;
         config.validate()?;
         Ok(config)
     }
