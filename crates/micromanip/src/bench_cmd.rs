@@ -2,7 +2,9 @@
 //! `../shared/bench/` (`op`, `size`, `median_us`, `min_us`, `reps`, `threads`), so results join
 //! with the OpenCV baselines on (op, size, threads).
 
-use anyhow::{bail, Result};
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
 use mm_core::{Clock, Frame, PixelFormat, RealClock};
 use mm_rig::{Camera, Guarded, Manipulator};
 use mm_sim::motions::{MotionKind, MotionPlan, MotionScript};
@@ -69,4 +71,17 @@ pub fn run(command: BenchCommand) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// The baseline inputs' `manifest.json` in `dir` (written by `../shared/bench/make_inputs.py`);
+/// errors name the file.
+pub(crate) fn read_manifest(dir: &Path) -> Result<serde_json::Value> {
+    let path = dir.join("manifest.json");
+    let text = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "cannot read {} (run ../shared/bench/make_inputs.py DIR)",
+            path.display()
+        )
+    })?;
+    serde_json::from_str(&text).with_context(|| format!("not JSON: {}", path.display()))
 }

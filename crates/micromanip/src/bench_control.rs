@@ -8,6 +8,7 @@
 //! visual-servo baseline), and one `accuracy/...` line each with the mean tracking error
 //! `‖x_{k+1} − r_{k+1}‖` over the warm-up pass, as the baseline reports it.
 
+use crate::bench_cmd::read_manifest;
 use std::fs;
 use std::hint::black_box;
 use std::path::Path;
@@ -47,14 +48,7 @@ fn pair(v: &Value, key: &str, path: &Path) -> Result<[f64; 2]> {
 
 fn load(dir: &Path) -> Result<Problem> {
     let manifest_path = dir.join("manifest.json");
-    let text = fs::read_to_string(&manifest_path).with_context(|| {
-        format!(
-            "cannot read {} (run ../shared/bench/make_inputs.py DIR)",
-            manifest_path.display()
-        )
-    })?;
-    let manifest: Value =
-        serde_json::from_str(&text).with_context(|| format!("not JSON: {}", manifest_path.display()))?;
+    let manifest = read_manifest(dir)?;
     let m = &manifest["mpc"];
     let number = |key: &str| {
         m[key].as_f64().with_context(|| {

@@ -11,7 +11,7 @@
 //! frame: that one is `deform/pipeline/first_frame`), and `snake/skimage_mode/converge0.1`
 //! (`baseline_op`: `snake/active_contour/converge0.1`).
 
-use std::fs;
+use crate::bench_cmd::read_manifest;
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
@@ -115,14 +115,7 @@ fn pipeline(args: &BenchDeformArgs) -> Result<()> {
 
 fn snake(dir: &Path) -> Result<()> {
     let manifest_path = dir.join("manifest.json");
-    let text = fs::read_to_string(&manifest_path).with_context(|| {
-        format!(
-            "cannot read {} (run ../shared/bench/make_inputs.py DIR)",
-            manifest_path.display()
-        )
-    })?;
-    let manifest: Value =
-        serde_json::from_str(&text).with_context(|| format!("not JSON: {}", manifest_path.display()))?;
+    let manifest = read_manifest(dir)?;
     let e = &manifest["embryo"];
     let number = |v: &Value, what: &str| {
         v.as_f64().with_context(|| {
