@@ -14,23 +14,23 @@ fn report(dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
 }
 
-#[test]
-fn meets_the_targets_on_two_embryos() {
+/// Runs `deform --sim embryo` with `extra` arguments into a fresh folder: the folder (kept
+/// alive by the returned guard), the run folder and its report.
+fn sim_run(extra: &[&str]) -> (tempfile::TempDir, std::path::PathBuf, serde_json::Value) {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("deform");
-    let o = micromanip(&[
-        "deform",
-        "--sim",
-        "embryo",
-        "--seed",
-        "3",
-        "--embryos",
-        "2",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let mut args = vec!["deform", "--sim", "embryo"];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--out", out.to_str().unwrap()]);
+    let o = micromanip(&args);
     assert!(o.status.success(), "{}", stderr(&o));
     let r = report(&out);
+    (dir, out, r)
+}
+
+#[test]
+fn meets_the_targets_on_two_embryos() {
+    let (_dir, out, r) = sim_run(&["--seed", "3", "--embryos", "2"]);
     // 2 pre-contact frames and 81 in contact per embryo, every contact frame measured.
     assert_eq!(r["frames"], 166, "{r}");
     assert_eq!(r["measured_frames"], 162, "{}", r["failures_by_reason"]);
@@ -143,19 +143,7 @@ fn bad_input_names_what_is_wrong() {
 
 #[test]
 fn the_papers_quadratic_can_be_chosen() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("q");
-    let o = micromanip(&[
-        "deform",
-        "--sim",
-        "embryo",
-        "--dimple-fit",
-        "quadratic",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let r = report(&out);
+    let (_dir, _out, r) = sim_run(&["--dimple-fit", "quadratic"]);
     assert_eq!(r["dimple_fit"]["model"], "quadratic");
     assert_eq!(r["dimple_fit"]["fit_length_px"], 25.0);
     // Noisier than the circle (mm-deform's survey: 67 % of frames within 2°), but measured.
