@@ -744,30 +744,7 @@ impl SimConfig {
 
     /// Checks every range and every cross-key rule.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let table = self.to_table();
-        for doc in KEYS {
-            if doc.min.is_nan() {
-                continue;
-            }
-            let Some(value) = lookup(&table, doc.key) else {
-                continue;
-            };
-            let numbers: Vec<f64> = match value {
-                toml::Value::Array(items) => items.iter().filter_map(as_f64).collect(),
-                other => as_f64(other).into_iter().collect(),
-            };
-            for x in numbers {
-                if !(x.is_finite() && x >= doc.min && x <= doc.max) {
-                    return Err(ConfigError::OutOfRange {
-                        key: doc.key.to_string(),
-                        value: value.to_string(),
-                        min: doc.min,
-                        max: doc.max,
-                        doc: doc.doc,
-                    });
-                }
-            }
-        }
+        check_ranges(&self.to_table(), KEYS)?;
         let invalid = |key: &str, value: String, reason: &str| ConfigError::Invalid {
             key: key.to_string(),
             value,
@@ -861,6 +838,36 @@ fn type_name(v: &toml::Value) -> &'static str {
 /// Lays `user` over `base`, refusing keys `base` lacks and values of another type.
 /// Lays `user` over `base`, refusing keys `base` lacks and values of another type, so errors
 /// carry the dotted key (serde's own messages name only the last part).
+/// Every numeric key of `keys` in `table` (each element of an array) within its range; keys
+/// whose `min` is NaN are not numbers and are skipped. The error names the first key out.
+pub(crate) fn check_ranges(table: &toml::Table, keys: &[KeyDoc]) -> Result<(), ConfigError> {
+    for doc in keys {
+        if doc.min.is_nan() {
+            continue;
+        }
+        let Some(value) = lookup(table, doc.key) else {
+            continue;
+        };
+        let numbers: Vec<f64> = match value {
+            toml::Value::Array(items) => items.iter().filter_map(as_f64).collect(),
+            other => as_f64(other).into_iter().collect(),
+        };
+        if numbers
+            .iter()
+            .any(|x| !(x.is_finite() && *x >= doc.min && *x <= doc.max))
+        {
+            return Err(ConfigError::OutOfRange {
+                key: doc.key.to_string(),
+                value: value.to_string(),
+                min: doc.min,
+                max: doc.max,
+                doc: doc.doc,
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Reads the TOML file at `path` and parses it with `parse`; errors name the file.
 pub(crate) fn read_config_file<T>(
     path: &Path,

@@ -7,8 +7,7 @@ use super::config::{EmbryoConfig, DRAW_CLAMP_SD, EMBRYO_KEYS};
 use super::shape::{
     circle_alpha_deg, depth_um, embryo_law, ALPHA_MAX_DEG, ALPHA_MIN_DEG, MAX_DISPLACEMENT_UM,
 };
-use crate::config::ConfigError;
-use crate::config::{as_f64, lookup};
+use crate::config::{check_ranges, ConfigError};
 
 impl EmbryoConfig {
     /// Checks every range and every cross-key rule; errors name the key and its value.
@@ -107,29 +106,7 @@ impl EmbryoConfig {
     }
 
     fn validate_ranges(&self) -> Result<(), ConfigError> {
-        let table = self.to_table();
-        for doc in EMBRYO_KEYS {
-            let Some(value) = lookup(&table, doc.key) else {
-                continue;
-            };
-            let numbers: Vec<f64> = match value {
-                toml::Value::Array(items) => items.iter().filter_map(as_f64).collect(),
-                other => as_f64(other).into_iter().collect(),
-            };
-            if numbers
-                .iter()
-                .any(|x| !(x.is_finite() && *x >= doc.min && *x <= doc.max))
-            {
-                return Err(ConfigError::OutOfRange {
-                    key: doc.key.to_string(),
-                    value: value.to_string(),
-                    min: doc.min,
-                    max: doc.max,
-                    doc: doc.doc,
-                });
-            }
-        }
-        Ok(())
+        check_ranges(&self.to_table(), EMBRYO_KEYS)
     }
 
     /// The law must give a drawable angle over the whole displacement range for every
