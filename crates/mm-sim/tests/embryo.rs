@@ -260,21 +260,7 @@ fn contour_is_closed_simple_counter_clockwise_and_dense() {
                 area2 < 0.0,
                 "counter-clockwise as displayed means negative in y-down"
             );
-            for i in 0..n {
-                for j in i + 2..n {
-                    if i == 0 && j == n - 1 {
-                        continue;
-                    }
-                    let (a, b, p, q) = (c[i], c[(i + 1) % n], c[j], c[(j + 1) % n]);
-                    if a.x.max(b.x) < p.x.min(q.x) || p.x.max(q.x) < a.x.min(b.x) {
-                        continue;
-                    }
-                    assert!(
-                        !segments_cross(a, b, p, q),
-                        "seed {seed} d {d}: segments {i} and {j} cross"
-                    );
-                }
-            }
+            assert_simple(&c, &format!("seed {seed} d {d}"));
         }
     }
 }
