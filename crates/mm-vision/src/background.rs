@@ -9,8 +9,11 @@
 //! Feeding [`Darkening::push`]'s 8-bit `D` to [`crate::tracker::Tracker`] instead of the frame
 //! is what keeps the tracker on the needle.
 //!
-//! - **Leaky maximum.** `B ← max(G, B − leak)`, in 1/16 grey levels: the leak lets a
-//!   background forget a brightness that has gone (illumination drift, a tool at rest).
+//! - **Leaky maximum.** `B ← max(G, (1 − leak)·B)`: the leak lets a background forget a
+//!   brightness that has gone (illumination drift). It is relative: a leak of grey levels
+//!   forgot the tool's darkening 4–5 times faster over a dark nucleus than over the tissue
+//!   around it, and a shank sliding along its own axis over a nucleus (its pixels covered for
+//!   seconds) vanished from `D` there (the circle trial, seed 7).
 //! - **Grooves.** A cutting tip leaves a groove brighter than the tissue was; the maximum
 //!   takes the new brightness at once, so the groove does not show in `D`.
 //! - **Not yet seen.** Where the tool has covered a pixel since the first frame, `B` is the
@@ -28,9 +31,6 @@ use mm_core::ImageView;
 use crate::error::VisionError;
 use crate::filters::{gaussian_blur_5x5_into, BlurScratch, Plane};
 
-/// Fixed-point fraction bits of the background (1/16 grey level).
-const FRACTION_BITS: u32 = 4;
-const ONE: f64 = (1u32 << FRACTION_BITS) as f64;
 /// The largest 8-bit darkening.
 const FULL_SCALE: f32 = 255.0;
 
@@ -39,8 +39,9 @@ const FULL_SCALE: f32 = 255.0;
 pub struct DarkeningParams {
     /// Blur frames with the 5×5 Gaussian before anything else.
     pub blur: bool,
-    /// How fast a brightness seen once is forgotten, grey levels per frame.
-    pub leak_grey_per_frame: f64,
+    /// How fast a brightness seen once is forgotten: the share of the background lost per
+    /// frame (1/1024: 6 % a second at 60 fps).
+    pub leak_per_frame: f64,
     /// The 8-bit output is `min(255, gain · 255 · D)`.
     pub gain: f64,
 }
@@ -49,7 +50,7 @@ impl Default for DarkeningParams {
     fn default() -> Self {
         Self {
             blur: true,
-            leak_grey_per_frame: 0.125,
+            leak_per_frame: 1.0 / 1024.0,
             gain: 1.0,
         }
     }
@@ -58,12 +59,12 @@ impl Default for DarkeningParams {
 impl DarkeningParams {
     /// Checks every parameter.
     pub fn validate(&self) -> Result<(), VisionError> {
-        let leak = self.leak_grey_per_frame;
-        if !(leak.is_finite() && (0.0..=255.0).contains(&leak)) {
+        let leak = self.leak_per_frame;
+        if !(leak.is_finite() && (0.0..1.0).contains(&leak)) {
             return Err(VisionError::InvalidParameter {
-                name: "leak_grey_per_frame",
+                name: "leak_per_frame",
                 value: leak,
-                reason: "must be within 0..=255 grey levels per frame",
+                reason: "must be a share of the background within 0..1 per frame",
             });
         }
         if !(self.gain.is_finite() && self.gain > 0.0) {
@@ -81,11 +82,12 @@ impl DarkeningParams {
 #[derive(Debug)]
 pub struct Darkening {
     params: DarkeningParams,
-    leak: u16,
+    /// `1 − leak_per_frame`.
+    keep: f32,
     blurred: Plane<u8>,
     blur_scratch: BlurScratch,
-    /// Brightest value recently seen, 1/16 grey levels.
-    background: Plane<u16>,
+    /// Brightest value recently seen, grey levels.
+    background: Plane<f32>,
     /// Darkest value seen since the start.
     darkest: Plane<u8>,
     darkening: Plane<u8>,
@@ -97,7 +99,7 @@ impl Darkening {
     pub fn new(params: DarkeningParams) -> Result<Self, VisionError> {
         params.validate()?;
         Ok(Self {
-            leak: (params.leak_grey_per_frame * ONE).round() as u16,
+            keep: (1.0 - params.leak_per_frame) as f32,
             params,
             blurred: Plane::default(),
             blur_scratch: BlurScratch::default(),
@@ -158,14 +160,14 @@ impl Darkening {
                 .zip(self.darkest.as_mut_slice())
                 .zip(self.blurred.as_slice())
             {
-                *b = u16::from(g) << FRACTION_BITS;
+                *b = f32::from(g);
                 *d = g;
             }
             self.darkening.as_mut_slice().fill(0);
             self.primed = true;
             return Ok(self.darkening.view());
         }
-        let leak = self.leak;
+        let keep = self.keep;
         let scale = (self.params.gain as f32) * FULL_SCALE;
         for (((b, dark), out), &g) in self
             .background
@@ -175,14 +177,13 @@ impl Darkening {
             .zip(self.darkening.as_mut_slice())
             .zip(self.blurred.as_slice())
         {
-            let g16 = u16::from(g) << FRACTION_BITS;
-            let leaked = b.saturating_sub(leak);
-            let bg = if g16 > leaked { g16 } else { leaked };
-            *b = bg;
+            let gf = f32::from(g);
+            let leaked = *b * keep;
+            let bf = if gf > leaked { gf } else { leaked };
+            *b = bf;
             *dark = (*dark).min(g);
             // The background is at least the frame, so the ratio is within [0, 1]; the
             // comparisons (rather than f32::max/min) keep the loop vectorised.
-            let (bf, gf) = (f32::from(bg), f32::from(g16));
             let d = if bf > 0.0 { scale * (bf - gf) / bf } else { 0.0 };
             let d = if d < FULL_SCALE { d } else { FULL_SCALE };
             *out = (d + 0.5) as u8;
@@ -200,7 +201,7 @@ impl Darkening {
         if !self.primed {
             return None;
         }
-        self.background.get(x, y).map(|b| f64::from(b) / ONE)
+        self.background.get(x, y).map(f64::from)
     }
 
     /// Whether the background at `(x, y)` has been seen: its brightest value exceeds its
@@ -243,7 +244,7 @@ mod tests {
     fn unblurred() -> DarkeningParams {
         DarkeningParams {
             blur: false,
-            leak_grey_per_frame: 0.0,
+            leak_per_frame: 0.0,
             ..DarkeningParams::default()
         }
     }
@@ -299,6 +300,47 @@ mod tests {
     }
 
     #[test]
+    fn a_tool_at_rest_fades_at_the_same_rate_over_dark_and_bright_backgrounds() {
+        // Left half dark (a nucleus, 40 levels), right half bright (200); a tool of
+        // transmission 0.5 covers x 8..12 and 28..32 after the background has been seen.
+        let scene = |covered: bool| -> Vec<u8> {
+            (0..W * H)
+                .map(|i| {
+                    let x = i % W;
+                    let b: f64 = if x < W / 2 { 40.0 } else { 200.0 };
+                    let t = if covered && ((8..12).contains(&x) || (28..32).contains(&x)) {
+                        0.5
+                    } else {
+                        1.0
+                    };
+                    (b * t).round() as u8
+                })
+                .collect()
+        };
+        let params = DarkeningParams {
+            blur: false,
+            ..DarkeningParams::default()
+        };
+        let mut model = Darkening::new(params).unwrap();
+        model.push(&view(&scene(false))).unwrap();
+        let covered = scene(true);
+        let first = model.push(&view(&covered)).unwrap().row(5).to_vec();
+        assert!(
+            first[10].abs_diff(128) <= 1 && first[30].abs_diff(128) <= 1,
+            "{first:?}"
+        );
+        let mut last = first;
+        for _ in 0..300 {
+            last = model.push(&view(&covered)).unwrap().row(5).to_vec();
+        }
+        // 5 s at 60 fps: both have faded by the same share (a leak in grey levels would have
+        // emptied the dark one 5 times sooner).
+        let (dark, bright) = (f64::from(last[10]), f64::from(last[30]));
+        assert!(dark < 120.0 && dark > 60.0, "dark {dark}");
+        assert!((dark - bright).abs() <= 3.0, "dark {dark}, bright {bright}");
+    }
+
+    #[test]
     fn bad_input_is_refused() {
         assert!(Darkening::new(DarkeningParams {
             gain: 0.0,
@@ -306,7 +348,7 @@ mod tests {
         })
         .is_err());
         assert!(Darkening::new(DarkeningParams {
-            leak_grey_per_frame: f64::NAN,
+            leak_per_frame: f64::NAN,
             ..DarkeningParams::default()
         })
         .is_err());
