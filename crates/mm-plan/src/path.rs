@@ -57,6 +57,37 @@ impl CellPath {
     pub fn curve(&self) -> Option<ClosedBSpline> {
         ClosedBSpline::new(self.control_points.clone())
     }
+
+    /// The same curve started where it runs most nearly across `axis` (an image direction; its
+    /// sign does not matter), sampled every ≤ `sample_spacing_px`; `None` when the axis is zero
+    /// or the control points no longer make a spline. For a tilted needle whose shank lies
+    /// along `axis`: the cut is lowered into the section there, and where the needle moves
+    /// along its own shank at the start and the end of a lap, the shank lies over the groove
+    /// it has just cut, which hides the tool from the tracker.
+    pub fn started_across(&self, axis: Vector2<Px>, sample_spacing_px: f64) -> Option<CellPath> {
+        let axis = axis.normalized()?;
+        let spline = self.curve()?;
+        let steps = spline.segment_count() * ARC_LENGTH_SUBSTEPS;
+        let mut best = (f64::INFINITY, self.start_parameter);
+        for k in 0..steps {
+            let u = self.start_parameter + k as f64 / ARC_LENGTH_SUBSTEPS as f64;
+            if let Some(t) = spline.tangent(u) {
+                let along = t.dot(&axis).abs();
+                // The first of equals, so a symmetric figure keeps a predictable start.
+                if along < best.0 - 1e-9 {
+                    best = (along, u);
+                }
+            }
+        }
+        let start = best.1.rem_euclid(spline.segment_count() as f64);
+        Some(path_from_spline_at(
+            self.cell,
+            self.source,
+            spline,
+            start,
+            sample_spacing_px,
+        ))
+    }
 }
 
 /// The path through an outline (closed polyline, any orientation): uniform resampling to
@@ -80,15 +111,26 @@ pub fn path_from_outline(
     Some(path_from_spline(cell, source, spline, sample_spacing_px))
 }
 
-/// Start, direction and output points of a clockwise spline.
+/// Start, direction and output points of a clockwise spline, started at its topmost point.
 pub(crate) fn path_from_spline(
     cell: u32,
     source: PathSource,
     spline: ClosedBSpline,
     sample_spacing_px: f64,
 ) -> CellPath {
-    let n = spline.segment_count();
     let start_parameter = spline.topmost_parameter();
+    path_from_spline_at(cell, source, spline, start_parameter, sample_spacing_px)
+}
+
+/// Direction and output points of a clockwise spline started at `start_parameter`.
+fn path_from_spline_at(
+    cell: u32,
+    source: PathSource,
+    spline: ClosedBSpline,
+    start_parameter: f64,
+    sample_spacing_px: f64,
+) -> CellPath {
+    let n = spline.segment_count();
     // Arc length table from the start, in fine parameter steps.
     let steps = n * ARC_LENGTH_SUBSTEPS;
     let du = 1.0 / ARC_LENGTH_SUBSTEPS as f64;
@@ -160,5 +202,35 @@ mod tests {
         let spacing: Vec<f64> = path.points.windows(2).map(|w| w[0].distance(&w[1])).collect();
         assert!(spacing.iter().all(|&s| s <= 1.0 && s > 0.95), "{spacing:?}");
         assert!(signed_area(&path.points) > 0.0);
+    }
+
+    #[test]
+    fn a_path_started_across_the_shank_is_the_same_curve_from_where_it_crosses_it() {
+        let outline: Vec<Point2<Px>> = (0..64)
+            .map(|k| {
+                let a = TAU * k as f64 / 64.0;
+                Point2::new(50.0 + 20.0 * a.cos(), 40.0 + 20.0 * a.sin())
+            })
+            .collect();
+        let path = path_from_outline(3, PathSource::Manual, &outline, 3.0, 1.0).unwrap();
+        // A shank pointing up and to the right, 30° above the x axis.
+        let axis = Vector2::<Px>::new(0.866, -0.5);
+        let across = path.started_across(axis * 7.0, 1.0).unwrap();
+        assert!(
+            across.start_direction.dot(&axis).abs() < 0.01,
+            "{:?}",
+            across.start_direction
+        );
+        // On a circle that is where the radius runs along the shank.
+        let radial = (across.start - Point2::new(50.0, 40.0)) / 20.0;
+        assert!(radial.dot(&axis).abs() > 0.99, "start {:?}", across.start);
+        assert!((across.length_px - path.length_px).abs() < 1e-6);
+        assert_eq!(across.points.first(), across.points.last());
+        assert_eq!(across.control_points, path.control_points);
+        for p in &across.points {
+            let d = (p.to_vector() - Vector2::new(50.0, 40.0)).norm();
+            assert!((d - 20.0).abs() < 0.1, "{p:?} is {d} px from the centre");
+        }
+        assert!(path.started_across(Vector2::zero(), 1.0).is_none());
     }
 }
