@@ -129,10 +129,11 @@ use serde_json::json;
 
 use crate::calibrate_cmd::{Rig, SEEK_SQUARE_SHARE_OF_VIEW};
 use crate::cli::{DissectArgs, SceneArgs};
+use crate::cut_background::{learn_at_cutting_focus, Pass};
 use crate::detect_cmd::detector_by_name;
 use crate::dissect_plan::{
-    automatic_candidates, plan_cuts, trial_plan, CutGeometry, PlannedCuts, Trial, MAX_MOUNT_TILT_DEG,
-    MIN_TURN_RADIUS_UM, NEEDLE_WIDTH_UM,
+    automatic_candidates, plan_cuts, started_across_shank, trial_plan, CutGeometry, PlannedCuts, Trial,
+    MAX_MOUNT_TILT_DEG, MIN_TURN_RADIUS_UM, NEEDLE_WIDTH_UM,
 };
 use crate::dissect_report::{self, ErrorTrace};
 use crate::follow::{follower_for, FollowStep};
@@ -172,15 +173,24 @@ const SHANK_FROM_UM: f64 = 1.0;
 const SHANK_TO_UM: f64 = 6.0;
 const SHANK_MIN_CONTRAST: f64 = 10.0;
 /// The tracked tip and the manipulator's own position (with their running offset) may
-/// disagree by this much before the frame is taken from the manipulator instead, µm: 3x the
-/// usual spread (backlash, vibration, tracking noise).
-const ODOMETRY_GATE_UM: f64 = 1.0;
+/// disagree by this much before the frame is taken from the manipulator instead, µm: twice
+/// the backlash across both axes (0.3 µm each), above the usual spread (90 % of frames within
+/// 0.25 µm on the trial figures). At 1 µm, with the offset free to learn 0.5 µm of a
+/// tracker's slide, the tracked tip reached 1.2 µm off the apex (rectangle, seed 7, 640x512).
+const ODOMETRY_GATE_UM: f64 = 0.6;
 /// Gated frames in a row before the tracker restarts where the manipulator says the tip is.
 const GATED_FRAMES_BEFORE_RESTART: u32 = 3;
 /// Gated frames in a row (1 s at 60 fps) before the run stops.
 const GATED_FRAMES_BEFORE_ABORT: u32 = 60;
-/// Weight of each agreeing frame in the running offset.
-const ODOMETRY_BIAS_GAIN: f64 = 0.05;
+/// Weight of each agreeing frame in the running offset: it settles in about 50 frames
+/// (0.8 s), slower than a tracker slides off the apex over its own groove (a few tenths of a
+/// second), so the slide shows as disagreement instead of being learnt.
+const ODOMETRY_BIAS_GAIN: f64 = 0.02;
+/// The running offset stays within this, µm: what backlash (0.3 µm) and the calibration's
+/// error at the cutting depth (0.1 µm) can account for. Unbounded, it learnt a tracker sliding off the
+/// apex (1.5 µm over a few seconds, below the gate frame by frame) and then refused the
+/// detector's correct restarts as disagreeing with the manipulator (circle trial, seed 3).
+const ODOMETRY_BIAS_MAX_UM: f64 = 0.4;
 
 /// The robot's xy plane may be tilted against the slide by up to `MAX_MOUNT_TILT_DEG`: a
 /// height set at the calibration start is off by up to `tan(2°)·d` (3.5 µm over 100 µm, 9 µm
@@ -279,22 +289,25 @@ fn true_cell(labels: &LabelImage, truth: &[u32], cell: u32) -> Option<(u32, f64)
     Some((id, overlap as f64 / union.max(1) as f64))
 }
 
-/// Moves the tip (and the focal plane with it) from `from_z` to `to_z` robot µm in small
-/// steps; `focal_from` is the focal plane at `from_z`. Returns a reason when the tip was lost.
+/// Moves the tip from `from_z` to `to_z` robot µm in small steps, the focal plane with it from
+/// `focal_from` (its height at `from_z`), or staying where it is when `None`. Returns a reason
+/// when the tip was lost.
 fn move_z(
     rig: &mut Rig,
     focus: &mut mm_sim::SimFocus,
     xy: Point2<Um>,
     from_z: f64,
     to_z: f64,
-    focal_from: f64,
+    focal_from: Option<f64>,
 ) -> Result<Option<String>> {
     let steps = ((to_z - from_z).abs() / Z_STEP_UM).ceil().max(1.0) as usize;
     let speed = std::mem::replace(&mut rig.speed_um_per_s, Z_SPEED_UM_PER_S);
     let lost_before = rig.lost;
     for i in 1..=steps {
         let z = from_z + (to_z - from_z) * i as f64 / steps as f64;
-        focus.move_z_to(focal_from + (z - from_z))?;
+        if let Some(focal) = focal_from {
+            focus.move_z_to(focal + (z - from_z))?;
+        }
         if let Err(e) = rig.move_to(Point3::new(xy.x, xy.y, z)) {
             rig.speed_um_per_s = speed;
             return Ok(Some(format!("{e:#}")));
@@ -302,6 +315,16 @@ fn move_z(
     }
     rig.speed_um_per_s = speed;
     Ok((rig.lost > lost_before).then(|| "the tracker lost the tip while the tool moved in z".to_owned()))
+}
+
+/// `v` shortened to `max` when longer.
+fn clamp_norm(v: Vector2<Um>, max: f64) -> Vector2<Um> {
+    let n = v.norm();
+    if n > max {
+        v * (max / n)
+    } else {
+        v
+    }
 }
 
 /// How far the section's height can differ between `from` and `to` (robot frame) through the
@@ -535,6 +558,10 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         }
     };
     let (the_plan, slot_um, clearance_um) = (planned.plan, planned.slot_um, planned.clearance_um);
+    let the_plan = match shank {
+        Some(s) => started_across_shank(the_plan, s.axis),
+        None => the_plan,
+    };
     let robot = the_plan.to_robot(&robot_from_image);
     eprintln!(
         "planned {} of {} cells ({} refused)",
@@ -552,7 +579,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     );
     writeln!(
         trace,
-        "time_s,frame,cell,tip_x_px,tip_y_px,tip_x_um,tip_y_um,ref_x_um,ref_y_um,u_x_um_per_s,u_y_um_per_s,true_x_um,true_y_um,error_um,odometry_gap_um,true_depth_um"
+        "time_s,frame,cell,tip_x_px,tip_y_px,tip_x_um,tip_y_um,ref_x_um,ref_y_um,u_x_um_per_s,u_y_um_per_s,true_x_um,true_y_um,error_um,odometry_gap_um,true_depth_um,true_x_px,true_y_px,tracker_restarts"
     )?;
     let mut per_cell = Vec::new();
     let mut traces = Vec::new();
@@ -561,6 +588,14 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     // The running offset between the tracked tip and the manipulator's own position: zero
     // where the calibration was fitted, learnt while they agree, kept from cut to cut.
     let mut odometry_bias = Vector2::<Um>::zero();
+    // The background pass before each cut goes across the shank (`cut_background`).
+    let across_shank_um = shank
+        .and_then(|s| {
+            robot_from_image
+                .transform_vector(Vector2::<Px>::new(-s.axis.y, s.axis.x))
+                .normalized()
+        })
+        .unwrap_or(Vector2::new(1.0, 0.0));
     let mut recoveries = 0u32;
     let mut cutting_frames = 0usize;
     'cuts: for (cut_px, cut) in the_plan.cuts.iter().zip(&robot.cuts) {
@@ -581,13 +616,13 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             let here = or_abort!(rig.arm.position(), cell, abort, 'cuts);
             // Where the focal plane is (it followed the tool, from the last cut's own plane height).
             let focal_here = or_abort!(focus.z_um(), cell, abort, 'cuts);
-            lost = match or_abort!(move_z(&mut rig, &mut focus, here.xy(), here.z, transit_z, focal_here), cell, abort, 'cuts)
+            lost = match or_abort!(move_z(&mut rig, &mut focus, here.xy(), here.z, transit_z, Some(focal_here)), cell, abort, 'cuts)
             {
                 Some(reason) => Some(reason),
                 None => {
                     or_abort!(rig.move_to(Point3::new(cut.start.x, cut.start.y, transit_z)), cell, abort, 'cuts);
                     or_abort!(
-                        move_z(&mut rig, &mut focus, cut.start, transit_z, approach_z, transit_focal_z),
+                        move_z(&mut rig, &mut focus, cut.start, transit_z, approach_z, Some(transit_focal_z)),
                         cell,
                         abort,
                         'cuts
@@ -604,7 +639,14 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             let focal_here = or_abort!(focus.z_um(), cell, abort, 'cuts);
             if here.z < transit_z {
                 // The tracker is lost: the lift is blind, at the focus drive's pace.
-                let _ = move_z(&mut rig, &mut focus, here.xy(), here.z, transit_z, focal_here);
+                let _ = move_z(
+                    &mut rig,
+                    &mut focus,
+                    here.xy(),
+                    here.z,
+                    transit_z,
+                    Some(focal_here),
+                );
             }
             rig.follower.reset();
             let above = Point3::new(here.x, here.y, transit_z.max(here.z));
@@ -667,7 +709,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             "cell {cell}: the plane lies {:+.2} µm from the calibration start's here; lowering to {cut_z:.2} µm",
             cell_plane_z - plane_z
         );
-        if let Some(reason) = or_abort!(move_z(&mut rig, &mut focus, cut.start, approach_z, cell_plane_z, tip_focal), cell, abort, 'cuts)
+        if let Some(reason) = or_abort!(move_z(&mut rig, &mut focus, cut.start, approach_z, cell_plane_z, Some(tip_focal)), cell, abort, 'cuts)
         {
             let _ = rig.arm.send(Command::Stop);
             abort = Some(Abort {
@@ -677,15 +719,50 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             });
             break;
         }
-        if let Some(reason) = or_abort!(move_z(&mut rig, &mut focus, cut.start, cell_plane_z, cut_z, plane_focal_z), cell, abort, 'cuts)
+        // The background at the cutting focus (`cut_background`), then down with the focal
+        // plane already there.
+        let pass = Pass {
+            centre: Point3::new(cut.start.x, cut.start.y, cell_plane_z),
+            across: across_shank_um,
+            arrival: cut.start - here_xy,
+            cutting_focal_z: cut_focal_z,
+        };
+        let tip_before = match or_abort!(learn_at_cutting_focus(&mut rig, &mut focus, &pass), cell, abort, 'cuts)
+        {
+            Ok(tip) => tip,
+            Err(reason) => {
+                let _ = rig.arm.send(Command::Stop);
+                abort = Some(Abort {
+                    cell,
+                    reason,
+                    lifted: true,
+                });
+                break;
+            }
+        };
+        if let Some(reason) =
+            or_abort!(move_z(&mut rig, &mut focus, cut.start, cell_plane_z, cut_z, None), cell, abort, 'cuts)
         {
             let stopped = rig.arm.send(Command::Stop).is_ok();
             // The tracker is lost: the lift is blind, and it is done if the moves were.
-            let lifted =
-                stopped && move_z(&mut rig, &mut focus, cut.start, cut_z, cell_plane_z, cut_focal_z).is_ok();
+            let lifted = stopped
+                && move_z(
+                    &mut rig,
+                    &mut focus,
+                    cut.start,
+                    cut_z,
+                    cell_plane_z,
+                    Some(cut_focal_z),
+                )
+                .is_ok();
             abort = Some(Abort { cell, reason, lifted });
             break;
         }
+        // The tool is sharp now: its template is cut again at the same tip.
+        for _ in 0..SETTLE_FRAMES {
+            or_abort!(rig.step(), cell, abort, 'cuts);
+        }
+        rig.follower.restart_at(tip_before, rig.frame.info.timestamp);
         let reference = sample_closed_path(
             &cut.points,
             &ReferenceParams {
@@ -789,7 +866,10 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                 odometry_um
             } else {
                 gated_in_a_row = 0;
-                odometry_bias += (tracked_um - odometry_um) * ODOMETRY_BIAS_GAIN;
+                odometry_bias = clamp_norm(
+                    odometry_bias + (tracked_um - odometry_um) * ODOMETRY_BIAS_GAIN,
+                    ODOMETRY_BIAS_MAX_UM,
+                );
                 tracked_um
             };
             let x_next = tip_um + pending * dt_s;
@@ -816,6 +896,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             if true_depth.is_finite() {
                 true_depths.push(true_depth);
             }
+            let true_px = truth.map_or(Point2::new(f64::NAN, f64::NAN), |t| t.tip_px);
             let (true_um, error) = match truth {
                 Some(t) => {
                     let p = t.tip_robot_um.xy();
@@ -831,7 +912,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             let r = reference.at(k);
             writeln!(
                 trace,
-                "{:.5},{},{cell},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3}",
+                "{:.5},{},{cell},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.3},{}",
                 rig.frame.info.timestamp.as_secs_f64(),
                 rig.frame.info.index,
                 tip_px.x,
@@ -846,17 +927,35 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                 true_um.y,
                 error,
                 odometry_gap,
-                true_depth
+                true_depth,
+                true_px.x,
+                true_px.y,
+                rig.follower.restarts()
             )?;
         }
         // Stop and lift, whatever went wrong; a lift that fails is the reason the run ends.
         let stopped = rig.arm.send(Command::Stop);
+        let mut tip_stopped = None;
         for _ in 0..3 {
-            let _ = rig.step();
+            if let Ok(FollowStep::Tracked(u)) = rig.step() {
+                tip_stopped = u.measured;
+            }
+        }
+        // The lift moves the focal plane: back to the background of every plane (a lost tip
+        // leaves the tracker as it is, and the lift reports it).
+        if let Some(tip) = tip_stopped {
+            rig.follower.restore_background(tip, rig.frame.info.timestamp);
         }
         let lift = match (stopped, rig.arm.position()) {
             (Ok(()), Ok(here)) => {
-                match move_z(&mut rig, &mut focus, here.xy(), cut_z, cell_plane_z, cut_focal_z) {
+                match move_z(
+                    &mut rig,
+                    &mut focus,
+                    here.xy(),
+                    cut_z,
+                    cell_plane_z,
+                    Some(cut_focal_z),
+                ) {
                     Ok(lost) => lost,
                     Err(e) => Some(format!("the tool could not be lifted: {e:#}")),
                 }
@@ -873,13 +972,23 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         let seconds = rig.frame.info.timestamp.saturating_since(t0).as_secs_f64();
         let error_stats = stats_json(&errors);
         let image_stats = stats_json(&image_errors);
-        eprintln!(
-            "cell {cell} (true cell {truth_id:?}, mask IoU {:.2}): {}; path error mean {:.3} µm (robot frame {:.3} µm); {seconds:.1} s",
-            matched.map_or(f64::NAN, |m| m.1),
-            outcome.map_or("unknown", outcome_name),
-            image_stats["mean"].as_f64().unwrap_or(f64::NAN),
-            error_stats["mean"].as_f64().unwrap_or(f64::NAN)
-        );
+        let stat = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+        match &args.trial {
+            Some(figure) => eprintln!(
+                "trial {figure}: {} lap; path error mean {:.3} µm, max {:.3} µm (robot frame mean {:.3} µm); {seconds:.1} s",
+                if failure.is_none() { "whole" } else { "unfinished" },
+                stat(&image_stats, "mean"),
+                stat(&image_stats, "max"),
+                stat(&error_stats, "mean")
+            ),
+            None => eprintln!(
+                "cell {cell} (true cell {truth_id:?}, mask IoU {:.2}): {}; path error mean {:.3} µm (robot frame {:.3} µm); {seconds:.1} s",
+                matched.map_or(f64::NAN, |m| m.1),
+                outcome.map_or("unknown", outcome_name),
+                stat(&image_stats, "mean"),
+                stat(&error_stats, "mean")
+            ),
+        }
         traces.push(error_trace);
         per_cell.push(json!({
             "cell": cell,
@@ -986,8 +1095,11 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     fs::write(&report_path, serde_json::to_string_pretty(&report)?)
         .with_context(|| format!("cannot write {}", report_path.display()))?;
     dissect_report::write(&args.out, &report, &section, &coverage, &the_plan, &traces)?;
+    if args.trial.is_none() {
+        eprint!("{intact} of {attempted} cells intact; ");
+    }
     eprintln!(
-        "{intact} of {attempted} cells intact; wrote report.json, report.html, trace.csv to {}",
+        "wrote report.json, report.html, trace.csv to {}",
         args.out.display()
     );
     if let Some(a) = abort {

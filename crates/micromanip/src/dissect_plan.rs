@@ -222,6 +222,26 @@ pub fn trial_plan(
     ))
 }
 
+/// `plan` with every cut started where it runs across the shank `axis` (image), re-ordered
+/// from its start: lowered there, the needle does not run along the groove it has just cut
+/// at the start and the end of the lap (`CellPath::started_across`).
+pub fn started_across_shank(plan: Plan, axis: Vector2<Px>) -> Plan {
+    let spacing = plan.params.sample_spacing_px;
+    let paths = plan
+        .cuts
+        .iter()
+        .map(|c| c.started_across(axis, spacing).unwrap_or_else(|| c.clone()))
+        .collect();
+    Plan::assemble(
+        plan.params,
+        (plan.image_width, plan.image_height),
+        plan.selected,
+        paths,
+        plan.refused,
+        plan.start_px,
+    )
+}
+
 /// One planning pass over `cells`.
 fn plan_once(
     labels: &LabelImage,

@@ -40,10 +40,16 @@ pub struct TipFollower {
     params: TrackerParams,
     anchoring: bool,
     luma: Vec<u8>,
-    /// Track on the darkening image rather than the frame (high magnification).
+    /// Track on the darkening image rather than the frame (high magnification): its
+    /// background, the brightest seen at each pixel through every focal plane so far.
     darkening: Option<Darkening>,
+    /// A background learnt at one focal plane (`relearn_background`); the tracker runs on it
+    /// while it exists.
+    focused: Option<Darkening>,
     disagreements: u32,
     restarts: u64,
+    /// Re-learning the darkening background: frames feed it, the tracker waits (`relearn_background`).
+    relearning: bool,
     /// Width and height of the latest frame in `luma`.
     latest_size: Option<(u32, u32)>,
 }
@@ -71,8 +77,10 @@ impl TipFollower {
             anchoring,
             luma: Vec::new(),
             darkening: None,
+            focused: None,
             disagreements: 0,
             restarts: 0,
+            relearning: false,
             latest_size: None,
         }
     }
@@ -97,7 +105,10 @@ impl TipFollower {
     /// What the tracker sees of the latest frame: the darkening image when background
     /// suppression is on (tool bright), else `None`.
     pub fn evidence(&self) -> Option<ImageView<'_, u8>> {
-        self.darkening.as_ref().map(Darkening::darkening)
+        self.focused
+            .as_ref()
+            .or(self.darkening.as_ref())
+            .map(Darkening::darkening)
     }
 
     /// Restarts the tracker at `at` on the latest frame (a template cut there), when another
@@ -107,7 +118,7 @@ impl TipFollower {
         let Some(tracker) = self.tracker.as_mut() else {
             return false;
         };
-        let view = match self.darkening.as_ref() {
+        let view = match self.focused.as_ref().or(self.darkening.as_ref()) {
             Some(d) => d.darkening(),
             None => match self.latest_size {
                 Some((w, h)) => match ImageView::from_slice(&self.luma, w, h, 1) {
@@ -121,16 +132,50 @@ impl TipFollower {
             Ok(restarted) => {
                 *tracker = restarted;
                 self.restarts += 1;
+                self.relearning = false;
+                self.disagreements = 0;
                 true
             }
             Err(_) => false,
         }
     }
 
+    /// Learns a background at the current focal plane and holds the tracker until
+    /// [`Self::restart_at`]: the frames in between only teach it. The tracker then runs on it
+    /// until [`Self::restore_background`]. For a cut: the background through every focal plane
+    /// is the brightest each pixel has looked, and a nucleus defocused is lighter than in focus,
+    /// so at the cutting focus it would show every in-focus nucleus as darkening next to the
+    /// tool. The tool must move away from where it is now before it shows on the new one. False
+    /// (and nothing changes) without background suppression or before tracking.
+    pub fn relearn_background(&mut self) -> Result<bool> {
+        if self.darkening.is_none() || self.tracker.is_none() {
+            return Ok(false);
+        }
+        match self.focused.as_mut() {
+            Some(f) => f.reset(),
+            None => self.focused = Some(Darkening::new(DarkeningParams::default())?),
+        }
+        self.relearning = true;
+        Ok(true)
+    }
+
+    /// Back to the background through every focal plane (kept up to date meanwhile), the
+    /// tracker restarted at `at` on it (as [`Self::restart_at`]): for moves between focal
+    /// planes, where the one-plane background would show the specimen's change as darkening.
+    pub fn restore_background(&mut self, at: Point2<Px>, time: Timestamp) -> bool {
+        if self.focused.take().is_none() {
+            return true;
+        }
+        self.relearning = false;
+        self.restart_at(at, time)
+    }
+
     /// Drops the tracker: the detector seeds a new one (after the tip was lost).
     pub fn reset(&mut self) {
         self.tracker = None;
         self.disagreements = 0;
+        self.relearning = false;
+        self.focused = None;
     }
 
     /// Whether the tracker has started.
@@ -149,10 +194,17 @@ impl TipFollower {
             (Some(_), false) => None,
         };
         let suppressing = self.darkening.is_some();
-        let view = match self.darkening.as_mut() {
-            Some(d) => d.push(&grey)?,
-            None => grey,
+        let view = match (self.darkening.as_mut(), self.focused.as_mut()) {
+            (Some(d), Some(f)) => {
+                d.push(&grey)?;
+                f.push(&grey)?
+            }
+            (Some(d), None) => d.push(&grey)?,
+            (None, _) => grey,
         };
+        if self.relearning {
+            return Ok(FollowStep::Seeking);
+        }
         let Some(tracker) = self.tracker.as_mut() else {
             if let Some(at) = detection {
                 self.tracker = Some(start(view, time, at, self.params, frame.info.index)?);
@@ -207,4 +259,120 @@ fn start(
             at.x, at.y
         )
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // test code: a panic is the failure report
+
+    use std::cell::Cell;
+    use std::rc::Rc;
+
+    use mm_core::{Pixels, Timestamp};
+    use mm_vision::detect::Detection;
+    use mm_vision::error::VisionError;
+
+    use super::*;
+
+    const W: u32 = 256;
+    const H: u32 = 192;
+    /// The row the tool lies along (its shank runs to the left of the apex).
+    const AXIS_Y: f64 = 96.0;
+    /// A nucleus this far right of the apex, inside the tracker's template.
+    const NUCLEUS: (f64, f64) = (124.0, 96.0);
+
+    /// Reports the tip it is told, or nothing.
+    struct Told(Rc<Cell<Option<Point2<Px>>>>);
+
+    impl TipDetector for Told {
+        fn name(&self) -> &'static str {
+            "told"
+        }
+        fn detect(&mut self, _frame: &Frame) -> Result<Option<Detection>, VisionError> {
+            Ok(self.0.get().map(|position| Detection {
+                position,
+                confidence: 1.0,
+            }))
+        }
+    }
+
+    /// Textured tissue with a nucleus (grey 150 defocused, 60 in focus) and a dark wedge (the
+    /// tool, transmission 0.3) with its apex at `apex`, opening to the left.
+    fn frame(index: u64, apex: Point2<Px>, nucleus_in_focus: bool) -> Frame {
+        let pixels = (0..W * H)
+            .map(|i| {
+                let (x, y) = (f64::from(i % W), f64::from(i / W));
+                let mut b = 170.0 + 20.0 * ((0.31 * x).sin() * (0.23 * y).cos());
+                if (x - NUCLEUS.0).hypot(y - NUCLEUS.1) < 12.0 {
+                    b = if nucleus_in_focus { 60.0 } else { 150.0 };
+                }
+                let behind = apex.x - x;
+                let t = if behind >= 0.0 && (y - apex.y).abs() <= 1.0 + 0.3 * behind {
+                    0.3
+                } else {
+                    1.0
+                };
+                (b * t).round() as u8
+            })
+            .collect();
+        let mut f = Frame::from_pixels(W, H, Pixels::Gray8(pixels)).unwrap();
+        f.info.index = index;
+        f.info.timestamp = Timestamp::from_nanos(index * 16_666_667);
+        f
+    }
+
+    #[test]
+    fn a_background_learnt_at_the_new_focus_drops_a_refocused_nucleus_until_restored() {
+        let told = Rc::new(Cell::new(None));
+        let mut follower = TipFollower::new(Box::new(Told(told.clone())), TrackerParams::default())
+            .with_background_suppression()
+            .unwrap();
+        let at = |x: f64, y: f64| Point2::<Px>::new(x, y);
+        let home = at(100.0, AXIS_Y);
+        let index = Cell::new(0u64);
+        let show = |f: &mut TipFollower, apex: Point2<Px>, focus: bool| {
+            index.set(index.get() + 1);
+            f.observe(&frame(index.get(), apex, focus)).unwrap()
+        };
+        // The tool moves in from the left (its background is seen), and the detector finds it.
+        for x in [40.0, 60.0, 80.0] {
+            show(&mut follower, at(x, AXIS_Y - 40.0), false);
+        }
+        told.set(Some(home));
+        show(&mut follower, home, false);
+        told.set(None);
+        assert!(matches!(show(&mut follower, home, false), FollowStep::Tracked(_)));
+        // The focal plane moves: the nucleus sharpens and the old background shows it.
+        show(&mut follower, home, true);
+        let nucleus = |f: &TipFollower| f.evidence().unwrap().row(NUCLEUS.1 as u32)[NUCLEUS.0 as usize];
+        assert!(nucleus(&follower) > 100, "stale nucleus {}", nucleus(&follower));
+        assert!(follower.relearn_background().unwrap());
+        // Across the shank both ways and back: the tracker waits meanwhile.
+        for y in [AXIS_Y, AXIS_Y + 30.0, AXIS_Y - 30.0, AXIS_Y] {
+            let step = show(&mut follower, at(home.x, y), true);
+            assert_eq!(step, FollowStep::Seeking);
+        }
+        let time = Timestamp::from_nanos(index.get() * 16_666_667);
+        assert!(follower.restart_at(home, time));
+        let step = show(&mut follower, home, true);
+        assert_eq!(nucleus(&follower), 0, "the nucleus is background again");
+        let apex_region = follower.evidence().unwrap().row(AXIS_Y as u32)[home.x as usize - 6];
+        assert!(apex_region > 100, "the tool shows: {apex_region}");
+        let FollowStep::Tracked(u) = step else {
+            panic!("not tracking after the restart: {step:?}")
+        };
+        let measured = u.measured.unwrap();
+        assert!(measured.distance(&home) < 0.5, "tip at {measured:?}");
+        // Back to the background of every focal plane, kept up to date meanwhile.
+        assert!(follower.restore_background(measured, Timestamp::from_nanos(index.get() * 16_666_667)));
+        let step = show(&mut follower, home, true);
+        assert!(
+            nucleus(&follower) > 100,
+            "the lasting background shows the nucleus"
+        );
+        assert!(
+            matches!(step, FollowStep::Tracked(u) if u.measured.is_some()),
+            "{step:?}"
+        );
+    }
 }

@@ -26,6 +26,7 @@ pub mod bench_deform;
 pub mod bench_vision;
 pub mod calibrate_cmd;
 pub mod cli;
+pub mod cut_background;
 pub mod deform_cmd;
 pub mod detect_cmd;
 pub mod dfts_cmd;

@@ -83,6 +83,45 @@ fn trial_arguments_are_checked_before_anything_moves() {
     }
 }
 
+/// The dissection paper's accuracy figures (its Fig. 8 g, h: 50 µm, at most 0.61 µm off) through
+/// the whole workflow: calibrate, approach, focal sweep, background pass, lower into the
+/// section, one lap under MPC on the tracked tip. The targets: mean ≤ 0.3 µm, max ≤ 1 µm
+/// (the true tip in the image against the planned path; the survey over seeds is in the
+/// `dissect_cmd` docs).
+fn trial_lap(figure: &str) {
+    let (_dir, out, o) = one_cell(&["--trial", figure]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let lap = &report["cells"][0];
+    assert_eq!(lap["completed"], true, "{report}");
+    let (mean, max) = (
+        lap["path_error_um"]["mean"].as_f64().unwrap(),
+        lap["path_error_um"]["max"].as_f64().unwrap(),
+    );
+    assert!(
+        mean <= 0.3 && max <= 1.0,
+        "{figure}: path error mean {mean} µm, max {max} µm"
+    );
+    let rows = std::fs::read_to_string(out.join("trace.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    let steps = lap["reference_steps"].as_u64().unwrap() as usize;
+    assert!(rows > steps, "{rows} trace rows for a {steps}-step lap");
+}
+
+#[test]
+fn follows_the_papers_50_um_circle_within_the_targets() {
+    trial_lap("circle");
+}
+
+#[test]
+fn follows_the_papers_50_um_rectangle_within_the_targets() {
+    trial_lap("rectangle");
+}
+
 /// Runs `dissect` on seed 7 at 640x512 for one cell with `extra` arguments; the folder (kept
 /// alive by the returned guard), the run folder and the process output.
 fn one_cell(extra: &[&str]) -> (tempfile::TempDir, std::path::PathBuf, std::process::Output) {
