@@ -204,6 +204,13 @@ pub struct DissectArgs {
     /// MPC horizon, control periods (camera frames).
     #[arg(long, default_value_t = 20)]
     pub horizon: usize,
+    /// The path follower: mpc (eq. 14) or pservo (the proportional visual servo, the
+    /// baseline to compare with).
+    #[arg(long, default_value = "mpc")]
+    pub controller: String,
+    /// Gain of the proportional servo, 1/s.
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    pub gain_per_s: f64,
     /// Clearance kept between the groove and the cell, µm (as `plan`).
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub clearance_um: f64,

@@ -78,25 +78,40 @@
 //! ## Trial figures
 //! `--trial rectangle|circle` (`--trial-size-um`, default 50) follows the dissection paper's
 //! accuracy figures (its Fig. 8 g, h) instead of cells, centred where the tool was calibrated,
-//! through the same approach, focal sweep, lowering and MPC lap. Seed 7 (2026-12-15): circle
-//! path error mean 0.11 µm, max 0.55 µm; rectangle mean 0.17 µm, max 1.26 µm (the tracked tip
-//! sat 1.0-1.3 µm off the true one for about 30 frames on one side: the template slides over
-//! the tissue and the 1 µm odometry gate does not catch an offset that builds slowly). Both
-//! laps stopped at about 94 % on a lost tip, with the tool lifted and the report written, as
-//! the tip came back to the groove it started. Circle on seed 11: the whole lap, mean 0.11 µm,
-//! max 0.58 µm. Circle on seed 3: the whole lap but mean 1.21 µm, max 2.19 µm: the tracked tip
-//! sat 1.5 µm off the true apex for the whole lap although the calibration's residual at the
-//! plane was 0.04 µm (the tip's image changes once the apex is in the section). The issue's
-//! max ≤ 1 µm is not met on these figures.
+//! through the same approach, focal sweep, background pass, lowering and lap.
+//!
+//! At 1280x1024 (2026-12-15), seeds 1, 2, 4, 5, 6, 8 and 11, both figures: 14 of 14 laps whole
+//! and within the targets (mean ≤ 0.3 µm, max ≤ 1 µm). Path error mean 0.08–0.23 µm,
+//! max 0.36–0.85 µm. Seeds 3 and 7, which the changes below were made on: circle 0.12/0.52 µm
+//! (seed 3), rectangle 0.11/0.58 µm (seed 7). At 640x512, seed 7 (the `dissect_cli` tests): circle 0.14/0.40 µm,
+//! rectangle 0.11/0.72 µm.
+//!
+//! Before, seed 7's laps both stopped at about 94 % on a lost tip. Seed 3's circle ran 1.5 µm
+//! off the apex for the whole lap (mean 1.21 µm, max 2.19 µm). Three causes:
+//! - a darkening background kept through every focal plane, which showed in-focus nuclei
+//!   as tool (`cut_background`);
+//! - a background leak in grey levels, which erased the shank over dark nuclei
+//!   (`mm_vision::background`);
+//! - an odometry offset free to learn the tracker's slide.
+//!
+//! The proportional servo (`--controller pservo`, gain 10/s) on seed 7 does as well as the MPC:
+//! circle 0.13/0.73 µm against 0.14/0.83 µm, rectangle 0.10/0.41 µm against 0.11/0.58 µm.
+//! On the full rig the error is the tracker's, not the controller's. The MPC's advantage
+//! shows on the ideal integrator (`mm-control/tests/mpc_closed_loop.rs`).
+//!
+//! What is left: over its own fresh groove the needle's darkening fades, since the
+//! groove is brighter than the background the model has seen under the shank. There the
+//! tracker slides by up to 0.5 µm before the odometry gate takes over (the largest errors
+//! above).
 //!
 //! ## Following
 //! Every frame: the tracker's tip (the NCC measurement, else the Kalman estimate), px →
 //! `robot_from_image` → µm; one frame of latency is compensated as the MPC docs describe
 //! (predict `x + Δt·u_pending`, reference window shifted by one period); the MPC's `u` goes out
 //! as `Command::Velocity` (z velocity 0) through `Guarded`. The tracked tip is checked against
-//! the manipulator's own position (mid-exposure, plus their running offset): a frame where they
-//! differ by more than 1 µm takes the manipulator's position instead, three such frames in a row
-//! restart the tracker there, and 60 stop the run. The lap ends when the reference has
+//! the manipulator's own position (mid-exposure, plus their running offset, learnt slowly and
+//! bounded at 0.4 µm): a frame where they differ by more than 0.6 µm takes the manipulator's
+//! position instead, three such frames in a row restart the tracker there, and 60 stop the run. The lap ends when the reference has
 //! been run once (two periods past its start, so the groove closes). A lost tip or a device
 //! fault stops the tool, lifts it and ends the run with the reason in the report.
 //!
@@ -117,7 +132,7 @@ use anyhow::{bail, Context, Result};
 use mm_calib::{
     calibrate, generate, ErrorStats, FieldOfView, Method, PixelScale, Shape, Solver, TrajectorySpec,
 };
-use mm_control::{sample_closed_path, Mpc, MpcParams, ReferenceParams};
+use mm_control::{sample_closed_path, Mpc, MpcParams, PServo, ReferenceParams};
 use mm_core::{Affine2, Frame, LabelImage, PixelFormat, Point2, Point3, Px, Um, Vector2, Vector3};
 use mm_plan::PlanParams;
 use mm_rig::{Command, Focus, Guarded, Manipulator};
@@ -187,9 +202,12 @@ const GATED_FRAMES_BEFORE_ABORT: u32 = 60;
 /// second), so the slide shows as disagreement instead of being learnt.
 const ODOMETRY_BIAS_GAIN: f64 = 0.02;
 /// The running offset stays within this, µm: what backlash (0.3 µm) and the calibration's
-/// error at the cutting depth (0.1 µm) can account for. Unbounded, it learnt a tracker sliding off the
-/// apex (1.5 µm over a few seconds, below the gate frame by frame) and then refused the
+/// error at the cutting depth (0.1 µm) can account for. Unbounded, it learnt a tracker sliding
+/// off the apex (1.5 µm over a few seconds, below the gate frame by frame) and then refused the
 /// detector's correct restarts as disagreeing with the manipulator (circle trial, seed 3).
+/// Where the calibration itself is off by more (1.2 µm far from where it was fitted, seed 12)
+/// the bound makes the gate refuse a correct tracker, and the manipulator's position, with
+/// the calibration's error, steers the cut (path error 0.7–0.9 µm there).
 const ODOMETRY_BIAS_MAX_UM: f64 = 0.4;
 
 /// The robot's xy plane may be tilted against the slide by up to `MAX_MOUNT_TILT_DEG`: a
@@ -206,6 +224,19 @@ const FOCUS_SWEEP_LOWEST_ABOVE_SECTION_UM: f64 = 0.5;
 /// Moves between cuts this far above the calibration plane plus the allowance at the farther
 /// end of the move, µm.
 const TRANSIT_LIFT_UM: f64 = 5.0;
+
+/// The path follower chosen on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Controller {
+    Mpc,
+    PServo,
+}
+
+/// A cut's path follower.
+enum Follower {
+    Mpc(Box<Mpc>),
+    PServo(PServo),
+}
 
 /// Evaluates a fallible step of the cuts; an error ends them with its reason (the tool is
 /// stopped and the report written after the loop).
@@ -260,6 +291,21 @@ fn stats_json(errors: &[f64]) -> serde_json::Value {
         }),
         Err(_) => serde_json::Value::Null,
     }
+}
+
+/// Count, mean, min and max of signed values (`stats_json` takes distances only); null when
+/// empty.
+fn signed_stats_json(values: &[f64]) -> serde_json::Value {
+    if values.is_empty() {
+        return serde_json::Value::Null;
+    }
+    let n = values.len() as f64;
+    let (min, max) = values
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    json!({"count": values.len(), "mean": values.iter().sum::<f64>() / n, "min": min, "max": max})
 }
 
 fn outcome_name(o: Outcome) -> &'static str {
@@ -401,6 +447,12 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                 .collect::<Result<_>>()?,
         ),
     };
+    let controller = match args.controller.as_str() {
+        "mpc" => Controller::Mpc,
+        "pservo" => Controller::PServo,
+        other => bail!("--controller {other:?}: expected mpc or pservo"),
+    };
+    positive("--gain-per-s", Some(args.gain_per_s))?;
     let trial = args.trial.as_deref().map(Trial::parse).transpose()?;
     if trial.is_some() {
         positive("--trial-size-um", Some(args.trial_size_um))?;
@@ -558,9 +610,12 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         }
     };
     let (the_plan, slot_um, clearance_um) = (planned.plan, planned.slot_um, planned.clearance_um);
+    // A trial lap starts where it runs across the shank (the needle does not come back along
+    // its own first groove); cells keep the topmost start: started across, 20 seeds gave 56 of
+    // 60 intact instead of 58 (two runs stopped on a sweep that missed the apex).
     let the_plan = match shank {
-        Some(s) => started_across_shank(the_plan, s.axis),
-        None => the_plan,
+        Some(s) if trial.is_some() => started_across_shank(the_plan, s.axis),
+        _ => the_plan,
     };
     let robot = the_plan.to_robot(&robot_from_image);
     eprintln!(
@@ -778,14 +833,17 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
         }
         let u_max = U_MAX_OVER_SPEED * path_speed;
-        let mut mpc = Mpc::new(MpcParams {
-            horizon: args.horizon,
-            dt_s,
-            rho: MPC_RHO,
-            x_min: Point2::new(lo.x - WORKSPACE_MARGIN_UM, lo.y - WORKSPACE_MARGIN_UM),
-            x_max: Point2::new(hi.x + WORKSPACE_MARGIN_UM, hi.y + WORKSPACE_MARGIN_UM),
-            u_max_um_per_s: Vector2::new(u_max, u_max),
-        })?;
+        let mut follower = match controller {
+            Controller::Mpc => Follower::Mpc(Box::new(Mpc::new(MpcParams {
+                horizon: args.horizon,
+                dt_s,
+                rho: MPC_RHO,
+                x_min: Point2::new(lo.x - WORKSPACE_MARGIN_UM, lo.y - WORKSPACE_MARGIN_UM),
+                x_max: Point2::new(hi.x + WORKSPACE_MARGIN_UM, hi.y + WORKSPACE_MARGIN_UM),
+                u_max_um_per_s: Vector2::new(u_max, u_max),
+            })?)),
+            Controller::PServo => Follower::PServo(PServo::new(args.gain_per_s, Vector2::new(u_max, u_max))?),
+        };
         let mut pending = Vector2::<Um>::zero();
         let (mut gated_frames, mut gated_in_a_row, mut odometry_restarts) = (0u32, 0u32, 0u32);
         let (mut errors, mut image_errors) = (Vec::new(), Vec::new());
@@ -873,10 +931,17 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                 tracked_um
             };
             let x_next = tip_um + pending * dt_s;
-            reference.window_into(k + 2, &mut window);
-            mpc.set_previous_input(pending);
-            let u = match mpc.step(x_next, &window) {
-                Ok(step) => step.u,
+            // The command takes effect one period from now: the reference from k + 2 on.
+            let step = match &mut follower {
+                Follower::Mpc(mpc) => {
+                    reference.window_into(k + 2, &mut window);
+                    mpc.set_previous_input(pending);
+                    mpc.step(x_next, &window).map(|s| s.u)
+                }
+                Follower::PServo(servo) => Ok(servo.command(x_next, reference.at(k + 2))),
+            };
+            let u = match step {
+                Ok(u) => u,
                 Err(e) => {
                     failure = Some(format!("the controller could not continue: {e}"));
                     break;
@@ -1000,7 +1065,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             "path_length_um": cut.length_um,
             "reference_steps": lap,
             "plane_offset_um": found.map(|z| z - plane_z),
-            "true_depth_um": stats_json(&true_depths),
+            "true_depth_um": signed_stats_json(&true_depths),
             "odometry_gated_frames": gated_frames,
             "tracker_restarts_on_odometry": odometry_restarts,
             "path_error_um": image_stats,
@@ -1077,6 +1142,8 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             "clearance_um": clearance_um,
         }),
         "speed_um_per_s": path_speed,
+        "controller": args.controller,
+        "servo_gain_per_s": (controller == Controller::PServo).then_some(args.gain_per_s),
         "horizon": args.horizon,
         "cells": per_cell,
         "intact": intact,

@@ -8,6 +8,9 @@
 //!   damaged by segmentation errors, none not freed, no run stopped; path error mean of the
 //!   per-cell means 0.156 µm (target ≤ 0.3 µm), worst 1.15 µm. At the default 1280x1024
 //!   (2026-12-15): 58 of 60 intact (96.7 %). See the `dissect_cmd` docs.
+//! - `--trial circle|rectangle` (these tests, seed 7 at 640x512, 2026-12-15): path error
+//!   mean 0.14 / 0.11 µm, max 0.40 / 0.72 µm; at 1280x1024 over seven other seeds, 14 of 14 laps
+//!   within the 0.3 / 1 µm.
 
 #![allow(clippy::unwrap_used)] // test code: a panic is the failure report
 
@@ -72,6 +75,14 @@ fn trial_arguments_are_checked_before_anything_moves() {
         (
             &["--trial", "circle", "--trial-size-um", "-5"][..],
             "--trial-size-um",
+        ),
+        (
+            &["--controller", "pid"][..],
+            "--controller \"pid\": expected mpc or pservo",
+        ),
+        (
+            &["--controller", "pservo", "--gain-per-s", "0"][..],
+            "--gain-per-s",
         ),
     ] {
         let mut args = vec!["dissect", "--sim", "tissue", "--out", out];
