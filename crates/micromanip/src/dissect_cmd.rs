@@ -66,14 +66,20 @@
 //! peak, cut too shallow and lost the tip). The focal plane is carried over from the cut into
 //! the transit (it restarted from the calibration plane's height and lost the tip).
 //!
-//! Seeds 1–20 at 1280x1024, `--max-cells 3` (2026-12-15): 60 cells cut (one refused cell
-//! passed over for the next, seed 9), 58 intact (96.7 %), 2 damaged, 0 not freed, no run
-//! stopped; path error mean of the per-cell means 0.166 µm (median 0.114); 23.1 s of simulated
-//! time per cell (median, at most 29.8 s). The damaged: seed 8 cell 15 (mask IoU 0.97, true
-//! depth 0.8–2.6 µm, path error 0.15 µm: cause not traced) and seed 9 cell 18 (cut 2.7–4.1 µm
-//! deep, path error 2.0 µm: the tracked tip 1–2 µm off the true one). Before the tilt
-//! allowance and the replacement of refused cells: 55 of 58 cut (94.8 %), seed 5 stopped on a
-//! lost tip, seed 9 cut only 2.
+//! Seeds 1–20 at 1280x1024, `--max-cells 3` (2026-12-15, with the background pass of
+//! `cut_background`): 60 cells cut (one refused cell passed over for the next, seed 9), 58
+//! intact (96.7 %), 2 damaged, 0 not freed, no run stopped. Path error mean of the per-cell
+//! means 0.181 µm (median 0.103). 24.4 s of simulated time per cell (median, at most 31.1 s;
+//! the pass adds about 1.3 s). The damaged are the two of the run before:
+//! - seed 8 cell 15: mask IoU 0.97, path error 0.12 µm, cause not traced;
+//! - seed 9 cell 18: cut 3.0–4.5 µm deep instead of 1.5 µm (the focal sweep put the plane
+//!   about 2 µm too high there; the seed's other cuts ran 2.6 µm deep), path error 1.5 µm.
+//!
+//! Seed 12's last two cells ran 0.72 and 0.94 µm off (0.15 and 0.13 before). There the
+//! calibration is 1.2 µm off, and the running offset's bound (below) lets the gate refuse a
+//! correct tracker. The run before (no pass, unbounded offset, 1 µm gate): 58 intact, path
+//! error 0.166 µm (median 0.114), 23.1 s per cell. Before the tilt allowance and the
+//! replacement of refused cells: 55 of 58 cut (94.8 %).
 //!
 //! ## Trial figures
 //! `--trial rectangle|circle` (`--trial-size-um`, default 50) follows the dissection paper's

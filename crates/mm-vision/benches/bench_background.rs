@@ -23,7 +23,7 @@ fn main() {
     divan::main();
 }
 
-/// Two grey frames of the tissue scene, the tool moved 10 µm in x between them.
+/// Two frames of the (colour) tissue scene as grey, the tool moved 10 µm in x between them.
 fn tissue_frames(width: u32, height: u32) -> [Vec<u8>; 2] {
     let mut config = SimConfig::for_scene(Scene::Tissue);
     config.camera.width_px = width;
@@ -34,13 +34,9 @@ fn tissue_frames(width: u32, height: u32) -> [Vec<u8>; 2] {
     let mut frame = Frame::new(1, 1, PixelFormat::Gray8).unwrap();
     let mut grab = |camera: &mut mm_sim::SimCamera| {
         camera.grab(&mut frame).unwrap();
-        frame
-            .gray8()
-            .unwrap()
-            .rows()
-            .flatten()
-            .copied()
-            .collect::<Vec<u8>>()
+        let mut grey = Vec::new();
+        frame.luma8_into(&mut grey);
+        grey
     };
     let first = grab(&mut camera);
     let p = arm.position().unwrap();
