@@ -13,7 +13,9 @@
 //! shank) both ways and back, so every pixel it covered is seen uncovered at the new focus. It
 //! comes back along the direction it arrived from, so the backlash is taken up as before, and
 //! the tracker restarts at the tip measured before the pass: the template's point stays the
-//! one the calibration was fitted to. The background through every focal plane is kept up to
+//! one the calibration was fitted to (but also whatever error the tracker had just before:
+//! 0.3–0.8 µm on the trial figures of seed 3; an absolute apex, such as the motion cue's
+//! silhouette fit during the pass, would not inherit it). The background through every focal plane is kept up to
 //! date meanwhile, and the tracker goes back to it when the cut ends, before the lift moves
 //! the focal plane again (`TipFollower::restore_background`): a background learnt at the
 //! cutting focus alone showed the blurred grooves and nuclei at the transit's focus as
@@ -27,8 +29,8 @@ use mm_vision::tracker::TrackState;
 use crate::calibrate_cmd::Rig;
 use crate::follow::FollowStep;
 
-/// How far the tool moves across its shank each way, µm: past the shank's defocused width
-/// within the tracker's search window (about 3 µm at 2.5 µm defocus, 40x).
+/// How far the tool moves across its shank each way, µm: past the shank's width within the
+/// tracker's search window, defocused by 2.5 µm at 40x (chosen with margin, not tuned).
 const SIDESTEP_UM: f64 = 8.0;
 /// The return ends with a move this long along the direction of arrival, per axis, µm: more
 /// than the backlash (0.3 µm).

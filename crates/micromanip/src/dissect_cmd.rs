@@ -208,7 +208,7 @@ const GATED_FRAMES_BEFORE_ABORT: u32 = 60;
 /// second), so the slide shows as disagreement instead of being learnt.
 const ODOMETRY_BIAS_GAIN: f64 = 0.02;
 /// The running offset stays within this, µm: what backlash (0.3 µm) and the calibration's
-/// error at the cutting depth (0.1 µm) can account for. Unbounded, it learnt a tracker sliding
+/// error at the cutting depth can account for. Unbounded, it learnt a tracker sliding
 /// off the apex (1.5 µm over a few seconds, below the gate frame by frame) and then refused the
 /// detector's correct restarts as disagreeing with the manipulator (circle trial, seed 3).
 /// Where the calibration itself is off by more (1.2 µm far from where it was fitted, seed 12)
@@ -239,7 +239,7 @@ enum Controller {
 }
 
 /// A cut's path follower.
-enum Follower {
+enum PathFollower {
     Mpc(Box<Mpc>),
     PServo(PServo),
 }
@@ -269,6 +269,17 @@ struct Abort {
     reason: String,
     /// Whether the tool was lifted out of the section afterwards.
     lifted: bool,
+}
+
+/// Stops the tool where it is, above the section, and says why the run ends.
+fn stop_above_section(rig: &mut Rig, cell: u32, reason: String) -> Abort {
+    // Already out of the section: a failed stop leaves the tool no deeper.
+    let _ = rig.arm.send(Command::Stop);
+    Abort {
+        cell,
+        reason,
+        lifted: true,
+    }
 }
 
 /// Distance from `p` to the closed polyline `path`.
@@ -772,12 +783,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         );
         if let Some(reason) = or_abort!(move_z(&mut rig, &mut focus, cut.start, approach_z, cell_plane_z, Some(tip_focal)), cell, abort, 'cuts)
         {
-            let _ = rig.arm.send(Command::Stop);
-            abort = Some(Abort {
-                cell,
-                reason,
-                lifted: true,
-            });
+            abort = Some(stop_above_section(&mut rig, cell, reason));
             break;
         }
         // The background at the cutting focus (`cut_background`), then down with the focal
@@ -792,12 +798,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         {
             Ok(tip) => tip,
             Err(reason) => {
-                let _ = rig.arm.send(Command::Stop);
-                abort = Some(Abort {
-                    cell,
-                    reason,
-                    lifted: true,
-                });
+                abort = Some(stop_above_section(&mut rig, cell, reason));
                 break;
             }
         };
@@ -839,8 +840,8 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
         }
         let u_max = U_MAX_OVER_SPEED * path_speed;
-        let mut follower = match controller {
-            Controller::Mpc => Follower::Mpc(Box::new(Mpc::new(MpcParams {
+        let mut path_follower = match controller {
+            Controller::Mpc => PathFollower::Mpc(Box::new(Mpc::new(MpcParams {
                 horizon: args.horizon,
                 dt_s,
                 rho: MPC_RHO,
@@ -848,7 +849,9 @@ pub fn run(args: &DissectArgs) -> Result<()> {
                 x_max: Point2::new(hi.x + WORKSPACE_MARGIN_UM, hi.y + WORKSPACE_MARGIN_UM),
                 u_max_um_per_s: Vector2::new(u_max, u_max),
             })?)),
-            Controller::PServo => Follower::PServo(PServo::new(args.gain_per_s, Vector2::new(u_max, u_max))?),
+            Controller::PServo => {
+                PathFollower::PServo(PServo::new(args.gain_per_s, Vector2::new(u_max, u_max))?)
+            }
         };
         let mut pending = Vector2::<Um>::zero();
         let (mut gated_frames, mut gated_in_a_row, mut odometry_restarts) = (0u32, 0u32, 0u32);
@@ -938,13 +941,13 @@ pub fn run(args: &DissectArgs) -> Result<()> {
             };
             let x_next = tip_um + pending * dt_s;
             // The command takes effect one period from now: the reference from k + 2 on.
-            let step = match &mut follower {
-                Follower::Mpc(mpc) => {
+            let step = match &mut path_follower {
+                PathFollower::Mpc(mpc) => {
                     reference.window_into(k + 2, &mut window);
                     mpc.set_previous_input(pending);
                     mpc.step(x_next, &window).map(|s| s.u)
                 }
-                Follower::PServo(servo) => Ok(servo.command(x_next, reference.at(k + 2))),
+                PathFollower::PServo(servo) => Ok(servo.command(x_next, reference.at(k + 2))),
             };
             let u = match step {
                 Ok(u) => u,

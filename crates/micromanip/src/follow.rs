@@ -10,7 +10,9 @@
 //! tissue than needle, so there the tracker runs on the background-suppressed darkening image
 //! ([`Darkening`]) instead of the frame, and it restarts at the detection when two detections
 //! in a row disagree with it by more than [`RESTART_DISAGREEMENT_PX`] (the tissue tests in
-//! `mm-vision/tests/tracking_tissue.rs` measure this pipeline).
+//! `mm-vision/tests/tracking_tissue.rs` measure this pipeline). For a cut, a second background
+//! learnt at the cutting focus alone takes over between [`TipFollower::relearn_background`]
+//! and [`TipFollower::restore_background`] (`cut_background` says why).
 
 use anyhow::{Context, Result};
 use mm_core::{Frame, ImageView, Point2, Px, Timestamp};
