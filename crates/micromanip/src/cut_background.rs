@@ -53,7 +53,7 @@ pub(crate) struct Pass {
 }
 
 /// The tip measured at rest, averaged over a few frames; `None` when lost.
-pub(crate) fn tip_at_rest(rig: &mut Rig) -> Result<Option<Point2<Px>>> {
+fn tip_at_rest(rig: &mut Rig) -> Result<Option<Point2<Px>>> {
     for _ in 0..SETTLE_FRAMES {
         rig.step()?;
     }

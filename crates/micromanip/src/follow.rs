@@ -199,7 +199,8 @@ impl TipFollower {
         let view = match (self.darkening.as_mut(), self.focused.as_mut()) {
             (Some(d), Some(f)) => {
                 d.push(&grey)?;
-                f.push(&grey)?
+                // The same blurred frame, filtered once.
+                f.push_as(d)?
             }
             (Some(d), None) => d.push(&grey)?,
             (None, _) => grey,

@@ -67,6 +67,26 @@ fn push_1280x1024(bencher: Bencher) {
     bench_push(bencher, 1280, 1024);
 }
 
+/// A cut's frame: the lasting model and the one learnt at the cutting focus, blurred once.
+#[divan::bench]
+fn push_and_push_as_1280x1024(bencher: Bencher) {
+    let (width, height) = (1280, 1024);
+    let frames = tissue_frames(width, height);
+    let views = frames
+        .each_ref()
+        .map(|f| ImageView::from_slice(f, width, height, 1).unwrap());
+    let mut lasting = Darkening::new(DarkeningParams::default()).unwrap();
+    let mut focused = Darkening::new(DarkeningParams::default()).unwrap();
+    lasting.push(&views[0]).unwrap();
+    focused.push_as(&lasting).unwrap();
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k ^= 1;
+        lasting.push(black_box(&views[k])).unwrap();
+        black_box(focused.push_as(&lasting).unwrap().row(0)[0])
+    });
+}
+
 #[divan::bench]
 fn push_640x512(bencher: Bencher) {
     bench_push(bencher, 640, 512);

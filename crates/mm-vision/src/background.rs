@@ -82,10 +82,18 @@ impl DarkeningParams {
 #[derive(Debug)]
 pub struct Darkening {
     params: DarkeningParams,
-    /// `1 − leak_per_frame`.
-    keep: f32,
     blurred: Plane<u8>,
     blur_scratch: BlurScratch,
+    model: Model,
+}
+
+/// What a frame updates: the background and the darkening against it.
+#[derive(Debug)]
+struct Model {
+    /// `1 − leak_per_frame`.
+    keep: f32,
+    /// `gain · 255`.
+    scale: f32,
     /// Brightest value recently seen, grey levels.
     background: Plane<f32>,
     /// Darkest value seen since the start.
@@ -99,14 +107,17 @@ impl Darkening {
     pub fn new(params: DarkeningParams) -> Result<Self, VisionError> {
         params.validate()?;
         Ok(Self {
-            keep: (1.0 - params.leak_per_frame) as f32,
+            model: Model {
+                keep: (1.0 - params.leak_per_frame) as f32,
+                scale: (params.gain as f32) * FULL_SCALE,
+                background: Plane::default(),
+                darkest: Plane::default(),
+                darkening: Plane::default(),
+                primed: false,
+            },
             params,
             blurred: Plane::default(),
             blur_scratch: BlurScratch::default(),
-            background: Plane::default(),
-            darkest: Plane::default(),
-            darkening: Plane::default(),
-            primed: false,
         })
     }
 
@@ -117,7 +128,7 @@ impl Darkening {
 
     /// Forgets the background (the next frame becomes it).
     pub fn reset(&mut self) {
-        self.primed = false;
+        self.model.primed = false;
     }
 
     /// Takes the next frame (8-bit grey, the same size every time), updates the background
@@ -132,6 +143,68 @@ impl Darkening {
             });
         }
         let (w, h) = (frame.width(), frame.height());
+        self.model.check_size(w, h)?;
+        if self.params.blur {
+            gaussian_blur_5x5_into(frame, &mut self.blurred, &mut self.blur_scratch)?;
+        } else {
+            self.blurred.resize(w, h)?;
+            for y in 0..h {
+                self.blurred.row_mut(y).copy_from_slice(frame.row(y));
+            }
+        }
+        self.model.absorb(&self.blurred)?;
+        Ok(self.model.darkening.view())
+    }
+
+    /// Takes the frame `lead` took last, without filtering it again: for a second model of
+    /// the same frames (another background, the same blur). An error when the two blur
+    /// differently or `lead` has taken no frame.
+    pub fn push_as(&mut self, lead: &Darkening) -> Result<ImageView<'_, u8>, VisionError> {
+        if lead.params.blur != self.params.blur {
+            return Err(VisionError::InvalidParameter {
+                name: "darkening blur",
+                value: f64::from(u8::from(lead.params.blur)),
+                reason: "the lead model filters its frames differently",
+            });
+        }
+        if !lead.model.primed {
+            return Err(VisionError::InvalidParameter {
+                name: "darkening lead",
+                value: 0.0,
+                reason: "the lead model has taken no frame yet",
+            });
+        }
+        self.model
+            .check_size(lead.blurred.width(), lead.blurred.height())?;
+        self.model.absorb(&lead.blurred)?;
+        Ok(self.model.darkening.view())
+    }
+
+    /// The darkening of the latest frame (empty before the first).
+    pub fn darkening(&self) -> ImageView<'_, u8> {
+        self.model.darkening.view()
+    }
+
+    /// The background at `(x, y)`, grey levels, if inside and primed.
+    pub fn background_at(&self, x: u32, y: u32) -> Option<f64> {
+        if !self.model.primed {
+            return None;
+        }
+        self.model.background.get(x, y).map(f64::from)
+    }
+
+    /// Whether the background at `(x, y)` has been seen: its brightest value exceeds its
+    /// darkest by `contrast` of the brightest (the tool has both covered and uncovered it).
+    pub fn seen(&self, x: u32, y: u32, contrast: f64) -> bool {
+        match (self.background_at(x, y), self.model.darkest.get(x, y)) {
+            (Some(b), Some(d)) => b - f64::from(d) > contrast * b,
+            _ => false,
+        }
+    }
+}
+
+impl Model {
+    fn check_size(&self, w: u32, h: u32) -> Result<(), VisionError> {
         if self.primed && (w, h) != (self.background.width(), self.background.height()) {
             return Err(VisionError::SizeMismatch {
                 what: "the darkening background",
@@ -141,15 +214,13 @@ impl Darkening {
                 expected_height: self.background.height(),
             });
         }
-        if self.params.blur {
-            gaussian_blur_5x5_into(frame, &mut self.blurred, &mut self.blur_scratch)?;
-        } else {
-            self.blurred.resize(w, h)?;
-            for y in 0..h {
-                self.blurred.row_mut(y).copy_from_slice(frame.row(y));
-            }
-        }
+        Ok(())
+    }
+
+    /// Updates the background with the filtered frame `blurred` and its darkening.
+    fn absorb(&mut self, blurred: &Plane<u8>) -> Result<(), VisionError> {
         if !self.primed {
+            let (w, h) = (blurred.width(), blurred.height());
             self.background.resize(w, h)?;
             self.darkest.resize(w, h)?;
             self.darkening.resize(w, h)?;
@@ -158,24 +229,23 @@ impl Darkening {
                 .as_mut_slice()
                 .iter_mut()
                 .zip(self.darkest.as_mut_slice())
-                .zip(self.blurred.as_slice())
+                .zip(blurred.as_slice())
             {
                 *b = f32::from(g);
                 *d = g;
             }
             self.darkening.as_mut_slice().fill(0);
             self.primed = true;
-            return Ok(self.darkening.view());
+            return Ok(());
         }
-        let keep = self.keep;
-        let scale = (self.params.gain as f32) * FULL_SCALE;
+        let (keep, scale) = (self.keep, self.scale);
         for (((b, dark), out), &g) in self
             .background
             .as_mut_slice()
             .iter_mut()
             .zip(self.darkest.as_mut_slice())
             .zip(self.darkening.as_mut_slice())
-            .zip(self.blurred.as_slice())
+            .zip(blurred.as_slice())
         {
             let gf = f32::from(g);
             let leaked = *b * keep;
@@ -188,29 +258,7 @@ impl Darkening {
             let d = if d < FULL_SCALE { d } else { FULL_SCALE };
             *out = (d + 0.5) as u8;
         }
-        Ok(self.darkening.view())
-    }
-
-    /// The darkening of the latest frame (empty before the first).
-    pub fn darkening(&self) -> ImageView<'_, u8> {
-        self.darkening.view()
-    }
-
-    /// The background at `(x, y)`, grey levels, if inside and primed.
-    pub fn background_at(&self, x: u32, y: u32) -> Option<f64> {
-        if !self.primed {
-            return None;
-        }
-        self.background.get(x, y).map(f64::from)
-    }
-
-    /// Whether the background at `(x, y)` has been seen: its brightest value exceeds its
-    /// darkest by `contrast` of the brightest (the tool has both covered and uncovered it).
-    pub fn seen(&self, x: u32, y: u32, contrast: f64) -> bool {
-        match (self.background_at(x, y), self.darkest.get(x, y)) {
-            (Some(b), Some(d)) => b - f64::from(d) > contrast * b,
-            _ => false,
-        }
+        Ok(())
     }
 }
 
@@ -338,6 +386,38 @@ mod tests {
         let (dark, bright) = (f64::from(last[10]), f64::from(last[30]));
         assert!(dark < 120.0 && dark > 60.0, "dark {dark}");
         assert!((dark - bright).abs() <= 3.0, "dark {dark}, bright {bright}");
+    }
+
+    #[test]
+    fn a_second_model_on_the_leads_filtered_frame_matches_one_that_filters_it_itself() {
+        let params = DarkeningParams::default();
+        let (mut lead, mut own, mut second) = (
+            Darkening::new(params).unwrap(),
+            Darkening::new(params).unwrap(),
+            Darkening::new(params).unwrap(),
+        );
+        assert!(second.push_as(&lead).is_err(), "no frame taken yet");
+        for x0 in [None, Some(10), Some(20), Some(12)] {
+            let f = frame(x0);
+            lead.push(&view(&f)).unwrap();
+            let a = own
+                .push(&view(&f))
+                .unwrap()
+                .rows()
+                .flatten()
+                .copied()
+                .collect::<Vec<u8>>();
+            let b = second
+                .push_as(&lead)
+                .unwrap()
+                .rows()
+                .flatten()
+                .copied()
+                .collect::<Vec<u8>>();
+            assert_eq!(a, b);
+        }
+        let mut unblurred = Darkening::new(unblurred()).unwrap();
+        assert!(unblurred.push_as(&lead).is_err(), "filtered differently");
     }
 
     #[test]
