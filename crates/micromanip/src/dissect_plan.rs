@@ -316,6 +316,14 @@ mod tests {
 
     /// Three cells 60 px across at 0.2 µm/px; cell 1 sits 7 px from the left border, so its
     /// path (5 px of clearance and half the needle out) would leave the image.
+    /// A shank running down the image from the tip.
+    fn shank_down() -> ShankDirection {
+        ShankDirection {
+            axis: Vector2::new(0.0, 1.0),
+            contrast: 50.0,
+        }
+    }
+
     fn scene() -> (LabelImage, CutGeometry) {
         let mut labels = LabelImage::zeros(400, 200).unwrap();
         disc(&mut labels, 1, 37, 100, 30.0);
@@ -333,10 +341,7 @@ mod tests {
     #[test]
     fn an_automatic_selection_replaces_a_refused_cell() {
         let (labels, geometry) = scene();
-        let shank = ShankDirection {
-            axis: Vector2::new(0.0, 1.0),
-            contrast: 50.0,
-        };
+        let shank = shank_down();
         let planned = plan_cuts(&labels, vec![1, 2, 3], 2, true, &geometry, Some(&shank), None).unwrap();
         let mut cut: Vec<u32> = planned.plan.cuts.iter().map(|c| c.cell).collect();
         cut.sort_unstable();
@@ -354,10 +359,7 @@ mod tests {
     #[test]
     fn cells_the_user_chose_keep_their_refusal() {
         let (labels, geometry) = scene();
-        let shank = ShankDirection {
-            axis: Vector2::new(0.0, 1.0),
-            contrast: 50.0,
-        };
+        let shank = shank_down();
         let planned = plan_cuts(&labels, vec![1, 2, 3], 2, false, &geometry, Some(&shank), None).unwrap();
         let cut: Vec<u32> = planned.plan.cuts.iter().map(|c| c.cell).collect();
         assert_eq!(cut, vec![2]);
