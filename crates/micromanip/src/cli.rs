@@ -2,7 +2,9 @@
 
 use std::path::PathBuf;
 
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use mm_workflow::calibrate::TrajectoryShape;
+use mm_workflow::follow::{DetectorKind, ToolKind};
 
 /// Vision-guided robotic micromanipulation under a microscope. With no hardware attached, every
 /// command runs on the built-in simulated rig.
@@ -434,8 +436,8 @@ pub struct CalibrateArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Calibration trajectory: rectangle (4x4 steps), circle (16 points), grid (5x5), cross.
-    #[arg(long, default_value = "rectangle")]
-    pub trajectory: String,
+    #[arg(long, value_enum, default_value_t = TrajectoryArg::Rectangle)]
+    pub trajectory: TrajectoryArg,
     /// Step between calibration points, µm; shrunk so the trajectory fits the view.
     #[arg(long, default_value_t = 50.0, allow_negative_numbers = true)]
     pub step_um: f64,
@@ -454,12 +456,12 @@ pub struct CalibrateArgs {
     pub average_frames: u32,
     /// How the tip is found first: motion-cue (the tool makes a small seeking square) or
     /// geometric.
-    #[arg(long, default_value = "motion-cue")]
-    pub detector: String,
+    #[arg(long, value_enum, default_value_t = SeekDetectorArg::MotionCue)]
+    pub detector: SeekDetectorArg,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,
-    /// Write into a non-empty folder.
+    /// Replace an existing output folder (only once the new run is complete).
     #[arg(long)]
     pub overwrite: bool,
 }
@@ -633,4 +635,85 @@ pub struct BenchDeformArgs {
     /// Timed passes over the indentation run (81 frames each).
     #[arg(long, default_value_t = 3)]
     pub passes: u32,
+}
+
+/// A calibration trajectory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum TrajectoryArg {
+    /// 4x4 steps around a rectangle.
+    Rectangle,
+    /// 16 points on a circle.
+    Circle,
+    /// A 5x5 grid.
+    Grid,
+    /// A cross.
+    Cross,
+}
+
+impl From<TrajectoryArg> for TrajectoryShape {
+    fn from(a: TrajectoryArg) -> Self {
+        match a {
+            TrajectoryArg::Rectangle => TrajectoryShape::Rectangle,
+            TrajectoryArg::Circle => TrajectoryShape::Circle,
+            TrajectoryArg::Grid => TrajectoryShape::Grid,
+            TrajectoryArg::Cross => TrajectoryShape::Cross,
+        }
+    }
+}
+
+/// A detector that finds the tip while the tool moves or in one frame (no template).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SeekDetectorArg {
+    /// The DFTS motion cue (the tool makes a small seeking square).
+    MotionCue,
+    /// The whole tool segmented in one frame.
+    Geometric,
+}
+
+impl From<SeekDetectorArg> for DetectorKind {
+    fn from(a: SeekDetectorArg) -> Self {
+        match a {
+            SeekDetectorArg::MotionCue => DetectorKind::MotionCue,
+            SeekDetectorArg::Geometric => DetectorKind::Geometric,
+        }
+    }
+}
+
+/// Any tip detector.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DetectorArg {
+    /// The DFTS motion cue (the tool must move).
+    MotionCue,
+    /// The whole tool segmented in one frame.
+    Geometric,
+    /// The best NCC match of --template.
+    Template,
+}
+
+impl From<DetectorArg> for DetectorKind {
+    fn from(a: DetectorArg) -> Self {
+        match a {
+            DetectorArg::MotionCue => DetectorKind::MotionCue,
+            DetectorArg::Geometric => DetectorKind::Geometric,
+            DetectorArg::Template => DetectorKind::Template,
+        }
+    }
+}
+
+/// The tool.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ToolArg {
+    /// An opaque steel needle.
+    Steel,
+    /// A transparent glass pipette.
+    Glass,
+}
+
+impl From<ToolArg> for ToolKind {
+    fn from(a: ToolArg) -> Self {
+        match a {
+            ToolArg::Steel => ToolKind::Steel,
+            ToolArg::Glass => ToolKind::Glass,
+        }
+    }
 }

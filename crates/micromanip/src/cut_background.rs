@@ -26,7 +26,7 @@ use mm_core::{Point2, Point3, Px, Um, Vector2};
 use mm_rig::Focus;
 use mm_vision::tracker::TrackState;
 
-use crate::calibrate_cmd::Rig;
+use crate::legacy_rig::Rig;
 use crate::follow::FollowStep;
 
 /// How far the tool moves across its shank each way, µm: past the shank's width within the

@@ -81,7 +81,7 @@ use mm_vision::motion_cue::{MotionCueConfig, MotionCueDetector};
 use mm_vision::tracker::{TrackState, TrackerParams};
 use serde_json::{json, Value};
 
-use crate::calibrate_cmd::{Rig, SEEK_SQUARE_SHARE_OF_VIEW};
+use crate::legacy_rig::{Rig, SEEK_SQUARE_SHARE_OF_VIEW};
 use crate::cli::{DftsArgs, SceneArgs};
 use crate::detect_cmd::{detector_by_name, geometric_params_for};
 use crate::follow::{FollowStep, TipFollower};

@@ -148,7 +148,7 @@ use mm_vision::tool_axis::shank_direction;
 use mm_vision::tracker::TrackState;
 use serde_json::json;
 
-use crate::calibrate_cmd::{Rig, SEEK_SQUARE_SHARE_OF_VIEW};
+use crate::legacy_rig::{Rig, SEEK_SQUARE_SHARE_OF_VIEW};
 use crate::cli::{DissectArgs, SceneArgs};
 use crate::cut_background::{learn_at_cutting_focus, Pass};
 use crate::detect_cmd::detector_by_name;

@@ -12,7 +12,7 @@ use mm_core::{ImageView, Point2, Px, Vector2};
 use mm_rig::{Camera, Focus};
 use mm_vision::focus::{FocusMeasure, Tenengrad};
 
-use crate::calibrate_cmd::Rig;
+use crate::legacy_rig::Rig;
 
 /// Focal step of the sweep, µm.
 const STEP_UM: f64 = 0.25;

@@ -191,6 +191,26 @@ impl Frame {
         Ok(())
     }
 
+    /// Makes this frame a copy of `other` (pixels and metadata), keeping this frame's
+    /// allocation when it is large enough: a loop that copies every frame into the same buffer
+    /// does not allocate once it has seen the largest frame.
+    pub fn copy_from(&mut self, other: &Frame) {
+        match (&mut self.pixels, &other.pixels) {
+            (Pixels::Gray8(a), Pixels::Gray8(b)) | (Pixels::Rgb8(a), Pixels::Rgb8(b)) => {
+                a.clear();
+                a.extend_from_slice(b);
+            }
+            (Pixels::Gray16(a), Pixels::Gray16(b)) => {
+                a.clear();
+                a.extend_from_slice(b);
+            }
+            (mine, theirs) => *mine = theirs.clone(),
+        }
+        self.width = other.width;
+        self.height = other.height;
+        self.info = other.info;
+    }
+
     /// Sets the significant bit depth of a 16-bit frame.
     pub fn set_bit_depth(&mut self, bits: u8) -> Result<(), CoreError> {
         let valid = match self.format() {
@@ -537,6 +557,20 @@ impl<'a, T> ImageViewMut<'a, T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn copy_from_copies_pixels_and_metadata_and_keeps_the_allocation() {
+        let mut source = Frame::from_pixels(3, 2, Pixels::Gray8((0..6).collect())).unwrap();
+        source.info.index = 7;
+        let mut copy = Frame::new(4, 4, PixelFormat::Gray8).unwrap();
+        let before = copy.gray8().unwrap().row(0).as_ptr();
+        copy.copy_from(&source);
+        assert_eq!(copy, source);
+        assert_eq!(copy.gray8().unwrap().row(0).as_ptr(), before, "reallocated");
+        let rgb = Frame::from_pixels(1, 1, Pixels::Rgb8(vec![1, 2, 3])).unwrap();
+        copy.copy_from(&rgb);
+        assert_eq!(copy, rgb);
+    }
 
     #[test]
     fn sub_view_borrows_the_right_samples() {

@@ -79,6 +79,21 @@ macro_rules! tagged {
             }
         }
 
+        /// Serialised as the array of its coordinates, `[x, y]` or `[x, y, z]` (the space is the
+        /// reader's to know, as in a file header).
+        impl<S: Space> serde::Serialize for $name<S> {
+            fn serialize<Ser: serde::Serializer>(&self, serializer: Ser) -> Result<Ser::Ok, Ser::Error> {
+                [$(self.$field),+].serialize(serializer)
+            }
+        }
+
+        impl<'de, S: Space> serde::Deserialize<'de> for $name<S> {
+            fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+                let [$($field),+] = <[f64; [$(stringify!($field)),+].len()]>::deserialize(deserializer)?;
+                Ok(Self::new($($field),+))
+            }
+        }
+
         impl<S: Space> fmt::Debug for $name<S> {
             fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
                 write!(f, "{}(", stringify!($name))?;
@@ -282,6 +297,15 @@ affine_ops!(Point3, Vector3 { x, y, z });
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn points_serialise_as_coordinate_arrays_and_back() {
+        let p = Point3::<Um>::new(1.5, -2.0, 3.25);
+        let text = serde_json::to_string(&p).unwrap();
+        assert_eq!(text, "[1.5,-2.0,3.25]");
+        assert_eq!(serde_json::from_str::<Point3<Um>>(&text).unwrap(), p);
+        assert!(serde_json::from_str::<Point2<Px>>("[1.0,2.0,3.0]").is_err());
+    }
 
     #[test]
     fn point_minus_point_is_vector_and_back() {

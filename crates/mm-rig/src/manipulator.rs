@@ -56,7 +56,8 @@ pub struct MotionLimits {
 }
 
 /// One command as sent to a manipulator (also what recording fakes log).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "command", rename_all = "snake_case")]
 pub enum Command {
     /// Go to an absolute position at a path speed.
     MoveTo {

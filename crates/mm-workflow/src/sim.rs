@@ -1,0 +1,192 @@
+//! The simulator adapter: the only module of this crate that names the simulator's types.
+//!
+//! It builds a [`Rig`] from a [`Simulator`] (its camera, manipulator and focus drive), plugs in
+//! the ground truth as an [`Evaluator`] for the reports, lets simulated time pass while the run
+//! waits ([`Pace`]), and turns scheduled faults and bumps into a [`Disturbance`] for the safety
+//! tests. A workflow run on this rig is the same code as on a real one.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use mm_core::LabelImage;
+use mm_rig::RigErrorKind;
+use mm_sim::{GroundTruth, Outcome, SimCamera, SimConfig, SimError, SimFocus, SimManipulator, Simulator};
+use serde::{Deserialize, Serialize};
+
+use crate::event::Phase;
+use crate::follow::ToolKind;
+use crate::hooks::{CellOutcome, Disturbance, Evaluator, Pace, TrueTip};
+use crate::rig::{LimitsError, Rig, RigInfo};
+
+/// A rig made of the simulator's devices.
+pub type SimRig = Rig<SimCamera, SimManipulator, SimFocus>;
+
+/// The ground truth of a simulated run.
+#[derive(Debug)]
+struct SimEvaluator {
+    truth: GroundTruth,
+    source: String,
+    specimen_top_um: f64,
+    width: u32,
+    height: u32,
+}
+
+impl Evaluator for SimEvaluator {
+    fn source(&self) -> String {
+        self.source.clone()
+    }
+
+    fn tip(&self) -> Option<TrueTip> {
+        self.truth.last_frame_tip().map(|t| TrueTip {
+            image_px: t.tip_px,
+            robot_um: t.tip_robot_um,
+            focus_offset_um: t.focus_offset_um,
+            above_specimen_um: t.tip_stage_um.z - self.specimen_top_um,
+            in_view: t.in_view,
+        })
+    }
+
+    fn labels(&self) -> Option<LabelImage> {
+        LabelImage::from_vec(self.width, self.height, self.truth.labels()).ok()
+    }
+
+    fn cell_outcome(&self, id: u32) -> Option<CellOutcome> {
+        self.truth
+            .cell_cuts()
+            .iter()
+            .find(|c| c.id == id)
+            .map(|c| match c.outcome() {
+                Outcome::Intact => CellOutcome::Intact,
+                Outcome::Damaged => CellOutcome::Damaged,
+                Outcome::NotFreed => CellOutcome::NotFreed,
+            })
+    }
+
+    fn groove_coverage(&self) -> Option<Vec<f32>> {
+        Some(self.truth.groove_coverage())
+    }
+}
+
+/// Simulated time passes only through the simulator.
+#[derive(Debug)]
+struct SimPace {
+    sim: Simulator,
+}
+
+impl Pace for SimPace {
+    fn wait(&mut self, duration: Duration) {
+        self.sim.advance(duration);
+    }
+
+    fn is_simulated(&self) -> bool {
+        true
+    }
+}
+
+/// What a scheduled disturbance does.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SimAction {
+    /// The manipulator fails from then on with this kind of fault (a limit switch latches a
+    /// fault the status reports; a timeout or disconnection makes every call fail).
+    Fault(RigErrorKind),
+    /// The focal plane moves by this much, µm (a bumped focus knob).
+    Defocus(f64),
+}
+
+/// A disturbance at a frame of a phase.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Scheduled {
+    /// The phase.
+    pub phase: Phase,
+    /// Frames grabbed in that phase before it (over every visit of the phase), from 0.
+    pub frame: u64,
+    /// What happens.
+    pub action: SimAction,
+}
+
+struct SimDisturbance {
+    truth: GroundTruth,
+    focus: SimFocus,
+    schedule: Vec<Scheduled>,
+}
+
+impl Disturbance for SimDisturbance {
+    fn before_frame(&mut self, phase: Phase, frames_in_phase: u64) {
+        for s in self.schedule.iter().filter(|s| s.phase == phase && s.frame == frames_in_phase) {
+            match s.action {
+                SimAction::Fault(kind) => self.truth.inject_manipulator_fault(kind),
+                SimAction::Defocus(dz) => {
+                    use mm_rig::Focus;
+                    // Outside the drive's range the bump is lost; the simulator says nothing.
+                    if let Ok(z) = self.focus.z_um() {
+                        let _ = self.focus.move_z_to(z + dz);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Builds the simulator for `config` and `seed` (`scene` names it in reports), and a rig of
+/// its devices with the simulator's ground truth plugged in (evaluation only) and
+/// `schedule`'s disturbances.
+pub fn sim_rig(
+    config: SimConfig,
+    seed: u64,
+    scene: &str,
+    schedule: Vec<Scheduled>,
+) -> Result<(SimRig, Simulator), SimRigError> {
+    let specimen_top_um = config.specimen.thickness_um;
+    let (width, height) = (config.camera.width_px, config.camera.height_px);
+    let tool = match config.needle.kind {
+        mm_sim::config::NeedleKind::Glass => ToolKind::Glass,
+        mm_sim::config::NeedleKind::Steel => ToolKind::Steel,
+    };
+    let elevation = config.needle.elevation_deg;
+    let sim = Simulator::new(config, seed)?;
+    let source = format!("simulator scene {scene} seed {seed}");
+    let info = RigInfo {
+        source: source.clone(),
+        um_per_px: Some(sim.um_per_px()),
+        tool,
+        tool_elevation_deg: Some(elevation),
+        has_manipulator: true,
+    };
+    let evaluator = SimEvaluator {
+        truth: sim.ground_truth(),
+        source,
+        specimen_top_um,
+        width,
+        height,
+    };
+    let mut rig = Rig::new(
+        sim.camera(),
+        sim.manipulator(),
+        None,
+        Some(sim.focus()),
+        info,
+        Arc::new(sim.clock()),
+        Box::new(SimPace { sim: sim.clone() }),
+    )?
+    .with_evaluator(Box::new(evaluator));
+    if !schedule.is_empty() {
+        rig = rig.with_disturbance(Box::new(SimDisturbance {
+            truth: sim.ground_truth(),
+            focus: sim.focus(),
+            schedule,
+        }));
+    }
+    Ok((rig, sim))
+}
+
+/// The simulated rig could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SimRigError {
+    /// The simulator refused its configuration.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// The guard refused the limits.
+    #[error(transparent)]
+    Limits(#[from] LimitsError),
+}
