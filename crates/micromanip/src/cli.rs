@@ -4,6 +4,8 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use mm_workflow::calibrate::TrajectoryShape;
+use mm_workflow::dissect::Trial;
+use mm_workflow::servo::PathController;
 use mm_workflow::follow::{DetectorKind, ToolKind};
 
 /// Vision-guided robotic micromanipulation under a microscope. With no hardware attached, every
@@ -195,8 +197,8 @@ pub struct DissectArgs {
     pub max_cells: usize,
     /// Follow a figure instead of cells, centred where the tool was calibrated: rectangle or
     /// circle (the dissection paper's accuracy trial, its Fig. 8 g, h).
-    #[arg(long)]
-    pub trial: Option<String>,
+    #[arg(long, value_enum)]
+    pub trial: Option<TrialArg>,
     /// Side of the trial rectangle or diameter of its circle, µm.
     #[arg(long, default_value_t = 50.0, allow_negative_numbers = true)]
     pub trial_size_um: f64,
@@ -208,21 +210,21 @@ pub struct DissectArgs {
     pub horizon: usize,
     /// The path follower: mpc (eq. 14) or pservo (the proportional visual servo, the
     /// baseline to compare with).
-    #[arg(long, default_value = "mpc")]
-    pub controller: String,
+    #[arg(long, value_enum, default_value_t = ControllerArg::Mpc)]
+    pub controller: ControllerArg,
     /// Gain of the proportional servo, 1/s.
     #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     pub gain_per_s: f64,
     /// Clearance kept between the groove and the cell, µm (as `plan`).
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub clearance_um: f64,
-    /// Simulator fault injection, to exercise the safety stop: KIND@FRAME latches a
-    /// manipulator fault (timeout, disconnected, limit-switch, other) at that cutting frame
-    /// (counted over all cuts, from 0).
+    /// Simulator fault injection, to exercise the safe exit: KIND@[PHASE:]FRAME latches a
+    /// manipulator fault (timeout, disconnected, limit-switch, other) at that frame of the
+    /// phase (counted over all cuts, from 0; default phase: cutting).
     #[arg(long)]
     pub sim_fault: Option<String>,
-    /// Simulator disturbance, to exercise the lost-tip stop: DZ@FRAME moves the focal plane by
-    /// DZ µm at that cutting frame.
+    /// Simulator disturbance, to exercise the lost-tip stop: DZ@[PHASE:]FRAME moves the focal
+    /// plane by DZ µm at that frame of the phase (default phase: cutting).
     #[arg(long, allow_negative_numbers = true)]
     pub sim_defocus_um: Option<String>,
     /// Cutting depth: the tip this far below the section's top, µm (default 1.5: the slot
@@ -714,6 +716,42 @@ impl From<ToolArg> for ToolKind {
         match a {
             ToolArg::Steel => ToolKind::Steel,
             ToolArg::Glass => ToolKind::Glass,
+        }
+    }
+}
+
+/// A trial figure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum TrialArg {
+    /// A square.
+    Rectangle,
+    /// A circle.
+    Circle,
+}
+
+impl From<TrialArg> for Trial {
+    fn from(a: TrialArg) -> Self {
+        match a {
+            TrialArg::Rectangle => Trial::Rectangle,
+            TrialArg::Circle => Trial::Circle,
+        }
+    }
+}
+
+/// A path follower.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ControllerArg {
+    /// Eq. 14 model-predictive following.
+    Mpc,
+    /// The proportional visual servo.
+    Pservo,
+}
+
+impl From<ControllerArg> for PathController {
+    fn from(a: ControllerArg) -> Self {
+        match a {
+            ControllerArg::Mpc => PathController::Mpc,
+            ControllerArg::Pservo => PathController::Pservo,
         }
     }
 }

@@ -1,27 +1,18 @@
 //! `dissect`'s report page: the section with the planned paths coloured by outcome and the
-//! grooves the simulator cut, the path error of each cut against time, and the numbers of
-//! `report.json` in tables.
+//! grooves the simulator cut, the path error of each cut against time, and the report's
+//! numbers in tables.
 
 use std::path::Path;
 
 use anyhow::{Context, Result};
 use mm_core::{Frame, Point2, Px};
-use mm_plan::Plan;
-use serde_json::Value;
+use mm_workflow::dissect::DissectReport;
+use mm_workflow::event::Ending;
 
 use crate::draw::Canvas;
 use crate::html_report::HtmlReport;
 use crate::output::write_png;
 use crate::svg_plot::{plot, Series, Style, PALETTE};
-
-/// The path error of one cut over its following frames: (seconds since the lap started, µm).
-#[derive(Debug, Default)]
-pub struct ErrorTrace {
-    /// Segmented cell label.
-    pub cell: u32,
-    /// (time, error) per frame.
-    pub points: Vec<(f64, f64)>,
-}
 
 fn outcome_colour(outcome: Option<&str>) -> [u8; 3] {
     match outcome {
@@ -32,47 +23,38 @@ fn outcome_colour(outcome: Option<&str>) -> [u8; 3] {
     }
 }
 
-/// `overlay.png`: `section` with the grooves (`coverage`, simulator truth, drawn blue where
-/// at least half a pixel is cut) and every planned path in its outcome's colour.
-fn overlay(section: &Frame, coverage: &[f32], plan: &Plan, report: &Value) -> Result<Frame> {
+/// `overlay.png`: `section` with the grooves (ground truth, drawn blue where at least half a
+/// pixel is cut) and every planned path in its outcome's colour.
+fn overlay(section: &Frame, report: &DissectReport) -> Result<Frame> {
     let mut canvas = Canvas::from_frame(section);
     let w = section.width() as usize;
-    for (i, &c) in coverage.iter().enumerate() {
+    for (i, &c) in report.grooves.iter().flatten().enumerate() {
         if c >= 0.5 {
             let p = Point2::<Px>::new((i % w) as f64, (i / w) as f64);
             canvas.dot(p, 0, [60, 90, 255]);
         }
     }
-    let cells = report["cells"].as_array().cloned().unwrap_or_default();
-    for cut in &plan.cuts {
-        let outcome = cells
+    for cut in report.plan.iter().flat_map(|p| &p.cuts) {
+        let outcome = report
+            .cells
             .iter()
-            .find(|c| c["cell"].as_u64() == Some(u64::from(cut.cell)))
-            .and_then(|c| c["outcome"].as_str());
+            .find(|c| c.cell == cut.cell)
+            .and_then(|c| c.outcome.as_deref());
         canvas.polyline(&cut.points, true, 0, outcome_colour(outcome));
         canvas.dot(cut.start, 2, [255, 255, 255]);
     }
     canvas.into_frame()
 }
 
-fn number(v: &Value, digits: usize) -> String {
-    v.as_f64().map_or("–".to_owned(), |x| format!("{x:.digits$}"))
+fn number(v: Option<f64>, digits: usize) -> String {
+    v.map_or("–".to_owned(), |x| format!("{x:.digits$}"))
 }
 
 /// Writes `overlay.png`, `path_error.svg` and `report.html` into `out`.
-pub fn write(
-    out: &Path,
-    report: &Value,
-    section: &Frame,
-    coverage: &[f32],
-    plan: &Plan,
-    traces: &[ErrorTrace],
-) -> Result<()> {
-    write_png(
-        &overlay(section, coverage, plan, report)?,
-        &out.join("overlay.png"),
-    )?;
-    let series: Vec<Series> = traces
+pub fn write(out: &Path, report: &DissectReport, section: &Frame) -> Result<()> {
+    write_png(&overlay(section, report)?, &out.join("overlay.png"))?;
+    let series: Vec<Series> = report
+        .error_traces
         .iter()
         .enumerate()
         .map(|(i, t)| Series {
@@ -90,33 +72,31 @@ pub fn write(
     );
     std::fs::write(out.join("path_error.svg"), &error_svg).context("cannot write path_error.svg")?;
 
-    let rows: Vec<Vec<String>> = report["cells"]
-        .as_array()
-        .map(|cells| {
-            cells
-                .iter()
-                .map(|c| {
-                    vec![
-                        c["cell"].to_string(),
-                        c["true_cell"].to_string(),
-                        number(&c["mask_iou"], 2),
-                        c["outcome"].as_str().unwrap_or("–").to_owned(),
-                        number(&c["path_error_um"]["mean"], 3),
-                        number(&c["path_error_um"]["max"], 3),
-                        number(&c["time_s"], 1),
-                        c["odometry_gated_frames"].to_string(),
-                    ]
-                })
-                .collect()
+    let rows: Vec<Vec<String>> = report
+        .cells
+        .iter()
+        .map(|c| {
+            vec![
+                c.cell.to_string(),
+                c.true_cell.map_or("–".into(), |t| t.to_string()),
+                number(c.mask_iou, 2),
+                c.outcome.clone().unwrap_or_else(|| "–".into()),
+                if c.completed { "whole".into() } else { "stopped".into() },
+                number(c.path_error_um.map(|s| s.mean), 3),
+                number(c.path_error_um.map(|s| s.max), 3),
+                number(Some(c.time_s), 1),
+                c.odometry_gated_frames.to_string(),
+                number(c.loop_time.map(|l| l.p99_us), 0),
+            ]
         })
-        .unwrap_or_default();
+        .collect();
     let mut page = HtmlReport::new("micromanip dissect")
         .paragraph(&format!(
             "{}: {} of {} cut cells intact ({} selected).",
-            report["source"].as_str().unwrap_or(""),
-            report["intact"],
-            report["attempted"],
-            report["selected"].as_array().map_or(0, Vec::len)
+            report.source,
+            report.intact,
+            report.attempted,
+            report.selected.len()
         ))
         .heading("Cells")
         .table(
@@ -125,17 +105,26 @@ pub fn write(
                 "true cell",
                 "mask IoU",
                 "outcome",
+                "lap",
                 "path error mean (µm)",
                 "max (µm)",
                 "time (s)",
                 "gated frames",
+                "loop time p99 (µs)",
             ],
             &rows,
         );
-    if let Some(reason) = report["aborted"]["reason"].as_str() {
+    if let Ending::Stopped {
+        phase,
+        reason,
+        safe_exit,
+        ..
+    } = &report.ending
+    {
         page = page.heading("Stopped early").paragraph(&format!(
-            "At cell {}: {reason}. Motion was stopped and the tool lifted.",
-            report["aborted"]["cell"]
+            "During {}: {reason}. Safe exit: {}.",
+            phase.name(),
+            safe_exit.summary()
         ));
     }
     page = page
@@ -156,20 +145,29 @@ pub fn write(
             &[
                 vec![
                     "calibration residual mean (µm)".into(),
-                    number(&report["calibration"]["residual_um"]["mean"], 3),
+                    number(
+                        report
+                            .calibration
+                            .as_ref()
+                            .and_then(|c| c.residual_um.map(|s| s.mean)),
+                        3,
+                    ),
                 ],
                 vec![
                     "cutting depth below the plane (µm)".into(),
-                    number(&report["cut_depth_um_below_plane"], 2),
+                    number(report.cut_depth_um_below_plane, 2),
                 ],
                 vec![
                     "slot behind the apex (µm)".into(),
-                    number(&report["slot"]["length_um"], 2),
+                    number(report.slot.as_ref().map(|s| s.length_um), 2),
                 ],
-                vec!["path speed (µm/s)".into(), number(&report["speed_um_per_s"], 1)],
+                vec![
+                    "path speed (µm/s)".into(),
+                    number(Some(report.config.speed_um_per_s), 1),
+                ],
                 vec![
                     "frames (lost)".into(),
-                    format!("{} ({})", report["frames"], report["frames_lost"]),
+                    format!("{} ({})", report.frames, report.frames_lost),
                 ],
             ],
         );

@@ -48,6 +48,7 @@
 pub mod calibrate;
 pub mod cancel;
 pub mod config;
+pub mod dissect;
 pub mod event;
 pub mod follow;
 pub mod hooks;
@@ -55,6 +56,7 @@ pub mod moves;
 pub mod observer;
 pub mod rig;
 pub mod run;
+pub mod servo;
 pub mod sim;
 pub mod trace;
 

@@ -58,11 +58,25 @@ impl Settings {
         }
         let fault = match &args.sim_fault {
             None => None,
-            Some(v) => Some(parse_fault("--sim-fault", v)?),
+            Some(v) => match parse_fault("--sim-fault", v, mm_workflow::Phase::Servo)? {
+                mm_workflow::sim::Scheduled {
+                    action: mm_workflow::sim::SimAction::Fault(kind),
+                    frame,
+                    ..
+                } => Some((kind, frame as usize)),
+                _ => None,
+            },
         };
         let defocus = match &args.sim_defocus_um {
             None => None,
-            Some(v) => Some(parse_defocus("--sim-defocus-um", v)?),
+            Some(v) => match parse_defocus("--sim-defocus-um", v, mm_workflow::Phase::Servo)? {
+                mm_workflow::sim::Scheduled {
+                    action: mm_workflow::sim::SimAction::Defocus(dz),
+                    frame,
+                    ..
+                } => Some((dz, frame as usize)),
+                _ => None,
+            },
         };
         Ok(Self {
             path: UserPath::read(&args.path)?,

@@ -1,19 +1,23 @@
 //! The planning step of `dissect`: the slot the needle ploughs, the keep-out it sweeps, the
 //! cuts planned and verified; for an automatic selection, a cell the planner refuses gives way
-//! to the next candidate. Or, for `--trial`, the dissection paper's accuracy figures (its
+//! to the next candidate. Or, for a trial, the dissection paper's accuracy figures (its
 //! Fig. 8 g, h: a 50 µm rectangle and circle) as the one path to follow.
 
-use anyhow::{bail, Context, Result};
 use mm_core::{Affine2, LabelImage, Point2, Px, Um, Vector2};
 use mm_plan::{
     path_from_outline, plan, swept_for_slot, verify_plan, well_separated_cells, PathSource, Plan, PlanParams,
     Selection,
 };
 use mm_vision::tool_axis::ShankDirection;
+use serde::{Deserialize, Serialize};
 
-/// Needle width and smallest turn radius the planner keeps, µm (as `plan`'s defaults; the
-/// clearance is `--clearance-um`).
+use crate::run::Abort;
+
+type Result<T> = std::result::Result<T, Abort>;
+
+/// Needle width the planner keeps, µm (as `plan`'s default; the clearance is a config key).
 pub const NEEDLE_WIDTH_UM: f64 = 1.12;
+/// Smallest turn radius the planner keeps, µm.
 pub const MIN_TURN_RADIUS_UM: f64 = 2.0;
 /// The robot's xy plane may be tilted against the slide by up to this, degrees (manipulator
 /// mounting), so the depth along a path drifts from the start's; the slot is planned for the
@@ -44,6 +48,8 @@ pub struct PlannedCuts {
     pub clearance_um: f64,
     /// Candidates the planner refused and the next ones replaced (automatic selection).
     pub passed_over: Vec<(u32, String)>,
+    /// What a person should know about the planning (fragments left out, a blind slot).
+    pub notes: Vec<String>,
 }
 
 /// Plans up to `max_cells` of `candidates` (in order of preference). With `replace_refused`
@@ -62,12 +68,13 @@ pub fn plan_cuts(
     let mut chosen = candidates;
     let mut rest = rest.into_iter();
     let mut passed_over = Vec::new();
-    let mut warned = false;
+    let mut notes = Vec::new();
     loop {
-        let planned = plan_once(labels, &chosen, geometry, shank, tip_px, &mut warned)?;
+        let planned = plan_once(labels, &chosen, geometry, shank, tip_px, &mut notes)?;
         if !replace_refused || planned.plan.refused.is_empty() {
             return Ok(PlannedCuts {
                 passed_over,
+                notes,
                 ..planned
             });
         }
@@ -80,7 +87,7 @@ pub fn plan_cuts(
         let mut replaced = false;
         for (cell, reason) in refused {
             let Some(next) = rest.next() else { break };
-            eprintln!("cell {cell} left out ({reason}); taking cell {next} instead");
+            notes.push(format!("cell {cell} left out ({reason}); taking cell {next} instead"));
             chosen.retain(|c| *c != cell);
             chosen.push(next);
             passed_over.push((cell, reason));
@@ -89,6 +96,7 @@ pub fn plan_cuts(
         if !replaced {
             return Ok(PlannedCuts {
                 passed_over,
+                notes,
                 ..planned
             });
         }
@@ -101,8 +109,9 @@ pub fn plan_cuts(
 pub const MIN_AREA_SHARE_OF_MEDIAN: f64 = 0.4;
 
 /// The cells an automatic selection may cut, largest first: the well-separated labels,
-/// fragments (under [`MIN_AREA_SHARE_OF_MEDIAN`] of the median label) left out.
-pub fn automatic_candidates(labels: &LabelImage, params: &PlanParams) -> Result<Vec<u32>> {
+/// fragments (under [`MIN_AREA_SHARE_OF_MEDIAN`] of the median label) left out (said in
+/// `notes`).
+pub fn automatic_candidates(labels: &LabelImage, params: &PlanParams, notes: &mut Vec<String>) -> Result<Vec<u32>> {
     let stats = labels.stats();
     let mut areas: Vec<usize> = stats.values().map(|s| s.area).collect();
     areas.sort_unstable();
@@ -115,18 +124,19 @@ pub fn automatic_candidates(labels: &LabelImage, params: &PlanParams) -> Result<
             .is_some_and(|s| s.area as f64 >= MIN_AREA_SHARE_OF_MEDIAN * median_area)
     });
     if ids.len() < before {
-        eprintln!(
+        notes.push(format!(
             "left out {} well-separated labels under {:.0} % of the median area (fragments)",
             before - ids.len(),
             100.0 * MIN_AREA_SHARE_OF_MEDIAN
-        );
+        ));
     }
     ids.sort_by_key(|id| std::cmp::Reverse(stats.get(id).map_or(0, |s| s.area)));
     Ok(ids)
 }
 
-/// A figure the tool follows instead of cells (`--trial`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// A figure the tool follows instead of cells (the paper's accuracy trials).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Trial {
     /// A square, `size` on a side.
     Rectangle,
@@ -135,12 +145,11 @@ pub enum Trial {
 }
 
 impl Trial {
-    /// `rectangle` or `circle`; the error names the flag.
-    pub fn parse(text: &str) -> Result<Self> {
-        match text {
-            "rectangle" => Ok(Self::Rectangle),
-            "circle" => Ok(Self::Circle),
-            other => bail!("--trial {other:?}: expected rectangle or circle"),
+    /// The name used in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Rectangle => "rectangle",
+            Self::Circle => "circle",
         }
     }
 
@@ -196,13 +205,10 @@ pub fn trial_plan(
         .iter()
         .find(|p| !(p.x >= 0.0 && p.y >= 0.0 && p.x <= w - 1.0 && p.y <= h - 1.0))
     {
-        bail!(
-            "--trial-size-um {size_um}: the figure leaves the {}x{} image at ({:.0}, {:.0}) px",
-            image_size.0,
-            image_size.1,
-            p.x,
-            p.y
-        );
+        return Err(Abort::failed(format!(
+            "trial_size_um {size_um}: the figure leaves the {}x{} image at ({:.0}, {:.0}) px",
+            image_size.0, image_size.1, p.x, p.y
+        )));
     }
     let path = path_from_outline(
         1,
@@ -211,7 +217,7 @@ pub fn trial_plan(
         params.control_spacing_px,
         params.sample_spacing_px,
     )
-    .context("the trial figure is too small for a path")?;
+    .ok_or_else(|| Abort::failed("the trial figure is too small for a path"))?;
     Ok(Plan::assemble(
         *params,
         image_size,
@@ -249,7 +255,7 @@ fn plan_once(
     geometry: &CutGeometry,
     shank: Option<&ShankDirection>,
     tip_px: Option<Point2<Px>>,
-    warned: &mut bool,
+    notes: &mut Vec<String>,
 ) -> Result<PlannedCuts> {
     let upp = geometry.um_per_px;
     // The slot at the deepest point of the largest selected cell's path (MAX_MOUNT_TILT_DEG).
@@ -269,12 +275,12 @@ fn plan_once(
     let clearance_um = match shank {
         Some(_) => geometry.clearance_um,
         None => {
-            if !*warned {
-                eprintln!(
-                    "warning: the shank direction could not be measured; the clearance grows by the \
-                     {slot_um:.2} µm slot on every side"
-                );
-                *warned = true;
+            let note = format!(
+                "the shank direction could not be measured; the clearance grows by the {slot_um:.2} µm \
+                 slot on every side"
+            );
+            if !notes.contains(&note) {
+                notes.push(note);
             }
             geometry.clearance_um + slot_um
         }
@@ -289,13 +295,16 @@ fn plan_once(
     let the_plan = plan(&keep_out, &Selection::Cells(cells.to_vec()), &params, tip_px)?;
     let check = verify_plan(&keep_out, &the_plan);
     if !check.passes(&the_plan.params) {
-        bail!("a planned path failed verification (a bug, please report it): {check:?}");
+        return Err(Abort::failed(format!(
+            "a planned path failed verification (a bug, please report it): {check:?}"
+        )));
     }
     Ok(PlannedCuts {
         plan: the_plan,
         slot_um,
         clearance_um,
         passed_over: Vec::new(),
+        notes: Vec::new(),
     })
 }
 
