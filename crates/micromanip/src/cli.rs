@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use mm_workflow::calibrate::TrajectoryShape;
+use mm_workflow::dfts::{DepthCompensation, FocusStrategy};
 use mm_workflow::dissect::Trial;
 use mm_workflow::servo::PathController;
 use mm_workflow::follow::{DetectorKind, ToolKind};
@@ -129,8 +130,8 @@ pub struct DftsArgs {
     pub config: Option<PathBuf>,
     /// The servo: pservo (the paper's proportional visual servo on the tracked tip) or mpc
     /// (eq. 14 model-predictive following, as `dissect`).
-    #[arg(long, default_value = "pservo")]
-    pub controller: String,
+    #[arg(long, value_enum, default_value_t = ControllerArg::Pservo)]
+    pub controller: ControllerArg,
     /// Path speed along the segments, µm/s.
     #[arg(long, default_value_t = 25.0, allow_negative_numbers = true)]
     pub speed_um_per_s: f64,
@@ -147,21 +148,22 @@ pub struct DftsArgs {
     /// Self-focus search: bracket (coarse bracket, then a fitted focus curve, tenengrad) or
     /// dfts (the paper's Table I on the histogram variance; it often stops far from focus, 23
     /// of 50 trials in mm-control's self_focus_sim.rs, and the template is then cut blurred).
-    #[arg(long, default_value = "bracket")]
-    pub focus: String,
+    #[arg(long, value_enum, default_value_t = FocusSearchArg::Bracket)]
+    pub focus: FocusSearchArg,
     /// Depth compensation from the template score while moving: step (the paper's rule),
     /// dither, or none.
-    #[arg(long, default_value = "step")]
-    pub depth_compensation: String,
+    #[arg(long, value_enum, default_value_t = DepthArg::Step)]
+    pub depth_compensation: DepthArg,
     /// On an early stop, lift the tool this far, µm.
     #[arg(long, default_value_t = 100.0, allow_negative_numbers = true)]
     pub lift_um: f64,
-    /// Simulator fault injection, to exercise the safety stop: KIND@FRAME latches a
-    /// manipulator fault (timeout, disconnected, limit-switch, other) at that servo frame.
+    /// Simulator fault injection, to exercise the safe exit: KIND@[PHASE:]FRAME latches a
+    /// manipulator fault (timeout, disconnected, limit-switch, other) at that frame of the
+    /// phase (default phase: servo).
     #[arg(long)]
     pub sim_fault: Option<String>,
-    /// Simulator disturbance, to exercise the lost-tip stop: DZ@FRAME moves the focal plane by
-    /// DZ µm at that servo frame (a bumped focus knob).
+    /// Simulator disturbance, to exercise the lost-tip stop: DZ@[PHASE:]FRAME moves the focal
+    /// plane by DZ µm at that frame of the phase (a bumped focus knob; default phase: servo).
     #[arg(long, allow_negative_numbers = true)]
     pub sim_defocus_um: Option<String>,
     /// Output folder (must not exist, or be empty, unless --overwrite).
@@ -752,6 +754,45 @@ impl From<ControllerArg> for PathController {
         match a {
             ControllerArg::Mpc => PathController::Mpc,
             ControllerArg::Pservo => PathController::Pservo,
+        }
+    }
+}
+
+/// A self-focus search.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum FocusSearchArg {
+    /// Coarse bracket, then a fitted focus curve.
+    Bracket,
+    /// The DFTS paper's Table I.
+    Dfts,
+}
+
+impl From<FocusSearchArg> for FocusStrategy {
+    fn from(a: FocusSearchArg) -> Self {
+        match a {
+            FocusSearchArg::Bracket => FocusStrategy::Bracket,
+            FocusSearchArg::Dfts => FocusStrategy::Dfts,
+        }
+    }
+}
+
+/// Depth compensation while moving.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DepthArg {
+    /// The paper's rule.
+    Step,
+    /// Dither.
+    Dither,
+    /// None.
+    None,
+}
+
+impl From<DepthArg> for DepthCompensation {
+    fn from(a: DepthArg) -> Self {
+        match a {
+            DepthArg::Step => DepthCompensation::Step,
+            DepthArg::Dither => DepthCompensation::Dither,
+            DepthArg::None => DepthCompensation::None,
         }
     }
 }

@@ -17,7 +17,7 @@
 //! - [`segment_cmd`]: `micromanip segment` and `score-masks`.
 //! - [`plan_cmd`]: `micromanip plan`, cutting paths for selected cells.
 //! - [`dissect_cmd`]: `micromanip dissect`, calibrate, segment, plan and cut on the simulator.
-//! - [`dfts_cmd`]: `micromanip dfts`, detect, focus, track and servo along a user's path.
+//! - [`dfts`]: `micromanip dfts`, detect, focus, track and servo along a user's path.
 //! - [`html_report`]: a small self-contained HTML report (tables, inline SVG, images).
 
 pub mod bench_cmd;
@@ -28,7 +28,7 @@ pub mod calibrate_cmd;
 pub mod cli;
 pub mod deform_cmd;
 pub mod detect_cmd;
-pub mod dfts_cmd;
+pub mod dfts;
 pub mod dissect_cmd;
 pub mod dissect_report;
 pub mod draw;
@@ -37,7 +37,6 @@ pub mod follow;
 pub mod html_report;
 pub mod inject;
 pub mod input;
-pub mod legacy_rig;
 pub mod metrics;
 pub mod observers;
 pub mod output;
@@ -79,7 +78,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::ScoreMasks(args) => segment_cmd::run_score(&args),
         cli::Command::Plan(args) => plan_cmd::run(&args),
         cli::Command::Dissect(args) => dissect_cmd::run(&args),
-        cli::Command::Dfts(args) => dfts_cmd::run(&args),
+        cli::Command::Dfts(args) => dfts::run(&args),
         cli::Command::Deform(args) => deform_cmd::run(&args),
     };
     match result {

@@ -60,6 +60,9 @@ impl<E: DeviceError> DeviceError for GuardError<E> {
 #[derive(Debug)]
 pub struct Guarded<M: Manipulator> {
     inner: M,
+    /// The configured limits, intersected with the device's own.
+    configured: MotionLimits,
+    /// The limits in force: `configured`, or tighter for a while ([`Guarded::restrict`]).
     limits: MotionLimits,
     adjustments: Vec<Adjustment>,
 }
@@ -88,14 +91,53 @@ impl<M: Manipulator> Guarded<M> {
                 reason: format!("max_speed_um_per_s must be a positive number, got {speed}"),
             });
         }
+        let limits = MotionLimits {
+            workspace,
+            max_speed_um_per_s: speed,
+        };
         Ok(Self {
             inner,
-            limits: MotionLimits {
-                workspace,
-                max_speed_um_per_s: speed,
-            },
+            configured: limits,
+            limits,
             adjustments: Vec::new(),
         })
+    }
+
+    /// Tightens the limits for a while (a workflow's phase that needs a smaller box or a lower
+    /// speed): the new limits are the intersection of `tighter` with the configured ones, so
+    /// they can never grow past them. Fails, changing nothing, when the two do not overlap.
+    pub fn restrict(&mut self, tighter: MotionLimits) -> Result<MotionLimits, GuardError<M::Error>> {
+        let workspace = self
+            .configured
+            .workspace
+            .intersect(&tighter.workspace)
+            .ok_or_else(|| GuardError::Refused {
+                reason: format!(
+                    "the box {:?}..{:?} does not overlap the configured workspace {:?}..{:?}",
+                    tighter.workspace.min,
+                    tighter.workspace.max,
+                    self.configured.workspace.min,
+                    self.configured.workspace.max
+                ),
+            })?;
+        let speed = tighter
+            .max_speed_um_per_s
+            .min(self.configured.max_speed_um_per_s);
+        if !(speed.is_finite() && speed > 0.0) {
+            return Err(GuardError::Refused {
+                reason: format!("max_speed_um_per_s must be a positive number, got {speed}"),
+            });
+        }
+        self.limits = MotionLimits {
+            workspace,
+            max_speed_um_per_s: speed,
+        };
+        Ok(self.limits)
+    }
+
+    /// Back to the configured limits.
+    pub fn relax(&mut self) {
+        self.limits = self.configured;
     }
 
     /// The limits in force.
@@ -299,6 +341,34 @@ mod tests {
         assert!(m.move_to(Point3::new(1.0, 0.0, 0.0), f64::INFINITY).is_err());
         assert!(m.move_velocity(Vector3::new(f64::NAN, 0.0, 0.0)).is_err());
         assert!(m.inner().commands().is_empty());
+    }
+
+    #[test]
+    fn restricted_limits_never_grow_past_the_configured_ones() {
+        let mut m = Guarded::new(RecordingManipulator::new(limits()), limits()).unwrap();
+        let mut wide = limits();
+        wide.workspace.min = Point3::new(50.0, -1000.0, 0.0);
+        wide.workspace.max = Point3::new(1000.0, 1000.0, 1000.0);
+        wide.max_speed_um_per_s = 1e6;
+        let now = m.restrict(wide).unwrap();
+        assert_eq!(now.workspace.min, Point3::new(50.0, 0.0, 0.0));
+        assert_eq!(now.workspace.max, Point3::new(100.0, 100.0, 50.0));
+        assert_eq!(now.max_speed_um_per_s, 200.0);
+        m.move_to(Point3::new(0.0, 0.0, 0.0), 10.0).unwrap();
+        assert_eq!(
+            *m.inner().commands().last().unwrap(),
+            Command::MoveTo {
+                target: Point3::new(50.0, 0.0, 0.0),
+                speed_um_per_s: 10.0
+            }
+        );
+        let mut outside = limits();
+        outside.workspace.min = Point3::new(500.0, 0.0, 0.0);
+        outside.workspace.max = Point3::new(600.0, 10.0, 10.0);
+        assert!(m.restrict(outside).is_err());
+        assert_eq!(m.effective_limits(), now, "a refused restriction changes nothing");
+        m.relax();
+        assert_eq!(m.effective_limits(), limits());
     }
 
     #[test]

@@ -29,6 +29,8 @@ pub struct RigInfo {
     pub tool_elevation_deg: Option<f64>,
     /// Whether there is a manipulator that moves (a replayed recording has none).
     pub has_manipulator: bool,
+    /// The objective's depth of field, µm, when known.
+    pub depth_of_field_um: Option<f64>,
 }
 
 /// A command as it reached the device, with whether it was accepted.

@@ -139,6 +139,10 @@ impl Default for SafeExitPlan {
     }
 }
 
+/// What a workflow does with each frame of the safe exit: the run, what the follower made of
+/// the frame (when there is a follower), and whether the tool is lifting.
+pub type ExitFrame<'a, 'r, C, M, F> = dyn FnMut(&mut Run<'r, C, M, F>, Option<FollowStep>, bool) + 'a;
+
 /// One run of a workflow on a rig.
 pub struct Run<'r, C: Camera, M: Manipulator, F: Focus> {
     rig: &'r mut Rig<C, M, F>,
@@ -532,6 +536,20 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
         self.rig.arm.effective_limits()
     }
 
+    /// Tightens the guard's limits (within the rig's configured ones) until [`Run::relax_limits`]
+    /// or the end of the run; returns the limits now in force.
+    pub fn restrict_limits(&mut self, tighter: MotionLimits) -> Result<MotionLimits, Abort> {
+        self.rig
+            .arm
+            .restrict(tighter)
+            .map_err(|e| Abort::failed(format!("the workflow's box: {e}")))
+    }
+
+    /// Back to the rig's configured limits.
+    pub fn relax_limits(&mut self) {
+        self.rig.arm.relax();
+    }
+
     /// The focal plane's height, µm in the focus drive's scale.
     pub fn focus_z(&mut self) -> Result<f64, Abort> {
         let Some(focus) = self.rig.focus.as_mut() else {
@@ -565,12 +583,13 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
 
     /// Ends the run: on `Err`, the safe exit (module docs); tells the observers how it ended.
     pub fn finish(&mut self, result: Result<(), Abort>) -> Ending {
-        self.finish_with(result, &mut |_, _| {})
+        self.finish_with(result, &mut |_, _, _| {})
     }
 
     /// As [`Run::finish`], calling `each_frame` for every frame grabbed during the safe exit
-    /// (with `true` while lifting), e.g. for a trace row.
-    pub fn finish_with(&mut self, result: Result<(), Abort>, each_frame: &mut dyn FnMut(&mut Self, bool)) -> Ending {
+    /// with what the follower made of it (when there is one) and `true` while lifting, e.g.
+    /// for a trace row.
+    pub fn finish_with(&mut self, result: Result<(), Abort>, each_frame: &mut ExitFrame<'_, 'r, C, M, F>) -> Ending {
         let ending = match result {
             Ok(()) => Ending::Completed,
             Err(abort) => {
@@ -597,20 +616,24 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
         ending
     }
 
-    /// Closes the run: every event delivered, every observer finished.
+    /// Closes the run: every event delivered, every observer finished; the rig's limits are
+    /// the configured ones again.
     pub fn close(self) -> ObserverSummary {
+        self.rig.arm.relax();
         self.observers.finish()
     }
 
     /// A frame during the safe exit: never fails; when the camera does not deliver, time is
     /// let pass so the manipulator still moves.
-    fn exit_frame(&mut self, each_frame: &mut dyn FnMut(&mut Self, bool), lifting: bool) {
+    fn exit_frame(&mut self, each_frame: &mut ExitFrame<'_, 'r, C, M, F>, lifting: bool) {
         match self.grab_unchecked() {
             Ok(()) => {
-                if self.follower.is_some() {
-                    let _ = self.follow_latest();
-                }
-                each_frame(self, lifting);
+                let step = if self.follower.is_some() {
+                    self.follow_latest().ok()
+                } else {
+                    None
+                };
+                each_frame(self, step, lifting);
             }
             Err(_) => {
                 let dt = self.frame_interval_s();
@@ -619,7 +642,7 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
         }
     }
 
-    fn wait_until_still(&mut self, frames: u32, each_frame: &mut dyn FnMut(&mut Self, bool), lifting: bool) -> Result<(), String> {
+    fn wait_until_still(&mut self, frames: u32, each_frame: &mut ExitFrame<'_, 'r, C, M, F>, lifting: bool) -> Result<(), String> {
         for _ in 0..frames {
             self.exit_frame(each_frame, lifting);
             match self.rig.arm.status() {
@@ -632,7 +655,7 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
     }
 
     /// Stop, then lift clear; never fails: what could not be done is in the report.
-    fn safe_exit(&mut self, each_frame: &mut dyn FnMut(&mut Self, bool)) -> SafeExitReport {
+    fn safe_exit(&mut self, each_frame: &mut ExitFrame<'_, 'r, C, M, F>) -> SafeExitReport {
         self.set_phase(Phase::SafeExit);
         let mut report = SafeExitReport::default();
         if !self.rig.info.has_manipulator {

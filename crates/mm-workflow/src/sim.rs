@@ -144,6 +144,7 @@ pub fn sim_rig(
         mm_sim::config::NeedleKind::Steel => ToolKind::Steel,
     };
     let elevation = config.needle.elevation_deg;
+    let depth_of_field_um = config.depth_of_field_um();
     let sim = Simulator::new(config, seed)?;
     let source = format!("simulator scene {scene} seed {seed}");
     let info = RigInfo {
@@ -152,6 +153,7 @@ pub fn sim_rig(
         tool,
         tool_elevation_deg: Some(elevation),
         has_manipulator: true,
+        depth_of_field_um: Some(depth_of_field_um),
     };
     let evaluator = SimEvaluator {
         truth: sim.ground_truth(),

@@ -100,7 +100,7 @@ pub struct DftsRow {
     /// What the reference is doing.
     pub phase: DftsStage,
     /// The path segment (A, B, …) whose reference is in force.
-    pub segment: Option<char>,
+    pub segment: Option<SegmentId>,
     /// tracking or lost.
     pub state: TipState,
     /// The tracker's NCC score.
@@ -125,6 +125,8 @@ pub struct DftsRow {
     pub tracked_to_path_px: Option<f64>,
     /// Ground truth: tracked minus true tip across the segment, px.
     pub tracking_error_px: Option<f64>,
+    /// Ground truth: the whole distance from the tracked to the true tip, px.
+    pub tracking_error_euclidean_px: Option<f64>,
     /// Ground truth: the true tip's orthogonal distance to the segment's line, px.
     pub path_error_px: Option<f64>,
     /// Ground truth: the tip's distance from the focal plane, µm.
@@ -177,6 +179,7 @@ impl DftsRow {
             ref_y_um: None,
             tracked_to_path_px: None,
             tracking_error_px: None,
+            tracking_error_euclidean_px: None,
             path_error_px: None,
             true_focus_offset_um: None,
             z_offset_um: 0.0,
@@ -184,5 +187,64 @@ impl DftsRow {
             u_y_um_per_s: None,
             u_z_um_per_s: None,
         }
+    }
+}
+
+/// A path segment, 0 = A; written as its letters (A … Z, AA, AB, …), as the DFTS paper names
+/// its paths.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub struct SegmentId(pub usize);
+
+impl SegmentId {
+    /// Its letters.
+    pub fn name(self) -> String {
+        let mut n = self.0 + 1;
+        let mut name = Vec::new();
+        while n > 0 {
+            let rem = (n - 1) % 26;
+            name.push(b'A' + rem as u8);
+            n = (n - 1) / 26;
+        }
+        name.reverse();
+        String::from_utf8_lossy(&name).into_owned()
+    }
+
+    /// Parses letters (A = 0).
+    pub fn from_name(name: &str) -> Option<Self> {
+        if name.is_empty() || !name.bytes().all(|b| b.is_ascii_uppercase()) {
+            return None;
+        }
+        let n = name
+            .bytes()
+            .try_fold(0usize, |n, b| n.checked_mul(26)?.checked_add(usize::from(b - b'A') + 1))?;
+        Some(Self(n - 1))
+    }
+}
+
+impl Serialize for SegmentId {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(&self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for SegmentId {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(deserializer)?;
+        SegmentId::from_name(&name).ok_or_else(|| serde::de::Error::custom(format!("{name:?} is not a segment name")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segment_names_round_trip() {
+        for (i, name) in [(0, "A"), (25, "Z"), (26, "AA"), (27, "AB"), (701, "ZZ"), (702, "AAA")] {
+            assert_eq!(SegmentId(i).name(), name);
+            assert_eq!(SegmentId::from_name(name), Some(SegmentId(i)));
+        }
+        assert_eq!(SegmentId::from_name("a"), None);
+        assert_eq!(SegmentId::from_name(""), None);
     }
 }

@@ -4,8 +4,20 @@
 use anyhow::Result;
 use mm_core::{Frame, Pixels, Point2, Px};
 
-use super::FrameRecord;
+use mm_workflow::dfts::report::DrawnSegment;
+use mm_workflow::trace::DftsRow as FrameRecord;
+
 use crate::html_report::escape;
+
+/// The segment a row belongs to, 0 = A.
+fn segment_of(r: &FrameRecord) -> Option<usize> {
+    r.segment.map(|s| s.0)
+}
+
+/// The tracked tip of a row.
+fn tracked_of(r: &FrameRecord) -> Option<Point2<Px>> {
+    Some(Point2::new(r.tracked_x_px?, r.tracked_y_px?))
+}
 
 /// Colours the segments cycle through.
 const COLOURS: [&str; 8] = [
@@ -26,19 +38,6 @@ const RGB: [[u8; 3]; 8] = [
 /// Reads one error of a frame.
 type Metric = fn(&FrameRecord) -> Option<f64>;
 
-/// One segment as drawn: its name, ends in pixels, and the mean error shown in the legend.
-#[derive(Clone, Debug)]
-pub struct DrawnSegment {
-    /// A, B, …
-    pub name: String,
-    /// Start, px.
-    pub from: Point2<Px>,
-    /// End, px.
-    pub to: Point2<Px>,
-    /// Mean orthogonal distance of the tracked points to the segment's line, px.
-    pub mean_px: Option<f64>,
-}
-
 fn colour(i: usize) -> &'static str {
     COLOURS[i % COLOURS.len()]
 }
@@ -50,7 +49,7 @@ pub fn path_svg(segments: &[DrawnSegment], records: &[FrameRecord]) -> String {
     const PAD: f64 = 50.0;
     let on_segments: Vec<(usize, Point2<Px>)> = records
         .iter()
-        .filter_map(|r| Some((r.segment?, r.tracked_px?)))
+        .filter_map(|r| Some((segment_of(r)?, tracked_of(r)?)))
         .collect();
     let mut xs: Vec<f64> = segments.iter().flat_map(|s| [s.from.x, s.to.x]).collect();
     let mut ys: Vec<f64> = segments.iter().flat_map(|s| [s.from.y, s.to.y]).collect();
@@ -208,8 +207,8 @@ pub fn error_svg(segments: &[DrawnSegment], records: &[FrameRecord]) -> String {
     // Segment starts.
     let mut previous = None;
     for r in &on {
-        if r.segment != previous {
-            if let Some(i) = r.segment {
+        if segment_of(r) != previous {
+            if let Some(i) = segment_of(r) {
                 let name = segments.get(i).map_or(String::new(), |s| s.name.clone());
                 svg.push_str(&format!(
                     "<line x1=\"{0:.1}\" x2=\"{0:.1}\" y1=\"{TOP}\" y2=\"{1:.1}\" stroke=\"#999\" stroke-dasharray=\"3,3\"/><text x=\"{2:.1}\" y=\"{3:.1}\">{4}</text>\n",
@@ -220,7 +219,7 @@ pub fn error_svg(segments: &[DrawnSegment], records: &[FrameRecord]) -> String {
                     escape(&name)
                 ));
             }
-            previous = r.segment;
+            previous = segment_of(r);
         }
     }
     for (k, (name, colour, f)) in series.iter().enumerate() {
@@ -230,9 +229,9 @@ pub fn error_svg(segments: &[DrawnSegment], records: &[FrameRecord]) -> String {
         for r in &on {
             match f(r).filter(|v| v.is_finite()) {
                 Some(v) => {
-                    if runs.is_empty() || segment != r.segment {
+                    if runs.is_empty() || segment != segment_of(r) {
                         runs.push(Vec::new());
-                        segment = r.segment;
+                        segment = segment_of(r);
                     }
                     if let Some(run) = runs.last_mut() {
                         run.push(format!("{:.1},{:.1}", x(r.time_s), y(v)));
@@ -368,7 +367,7 @@ fn draw(
     }
     let side = if zoom >= 4 { 2 } else { 1 };
     for r in records {
-        if let (Some(i), Some(p)) = (r.segment, r.tracked_px) {
+        if let (Some(i), Some(p)) = (segment_of(r), tracked_of(r)) {
             let (x, y) = map(p);
             canvas.dot(x, y, side, RGB[i % RGB.len()]);
         }

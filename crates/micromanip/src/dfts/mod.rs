@@ -1,0 +1,89 @@
+//! `micromanip dfts`: the DFTS workflow (`mm_workflow::dfts`, whose docs give the steps) on the
+//! simulator's 5x scenes, along a path read from CSV or SVG ([`path_file`]). The run folder:
+//! `report.json` (per-segment orthogonal errors as the paper's Fig. 11; how the run ended),
+//! `report.html`, `trace.csv` (one row per frame from the servo's start through the stop and
+//! lift), `commands.csv` (every command after the guard), `path.svg` (Fig. 11), `error.svg`,
+//! `overlay.png` and `overlay_zoom.png` (the last servo frame with the path and the tracked
+//! points).
+
+pub mod path_file;
+mod plots;
+mod report_page;
+
+use std::path::Path;
+
+use anyhow::{bail, Result};
+use mm_calib::PixelScale;
+use mm_sim::Scene;
+use mm_workflow::dfts::{run_dfts, template_margin_px, DftsConfig};
+use mm_workflow::sim::sim_rig;
+use mm_workflow::{Phase, Run, Workflow};
+
+use crate::cli::{DftsArgs, SceneArgs};
+use crate::inject::schedule;
+use crate::observers;
+use crate::run_folder::RunFolder;
+use crate::runner::{cancel_on_interrupt, conclude, failure_reason, flag_error, write_json};
+use crate::sim_cmd::load_config;
+
+/// Runs `dfts`.
+pub fn run(args: &DftsArgs) -> Result<()> {
+    let config = DftsConfig {
+        controller: args.controller.into(),
+        speed_um_per_s: args.speed_um_per_s,
+        gain_per_s: args.gain_per_s,
+        horizon: args.horizon,
+        focus: args.focus.into(),
+        depth_compensation: args.depth_compensation.into(),
+        lift_um: args.lift_um,
+    };
+    config.validate().map_err(flag_error)?;
+    if !args.start_offset_um.is_finite() {
+        bail!(
+            "--start-offset-um must be a number of µm, not {}",
+            args.start_offset_um
+        );
+    }
+    let path = path_file::read(&args.path)?;
+    let schedule = schedule(args.sim_fault.as_deref(), args.sim_defocus_um.as_deref(), Phase::Servo)?;
+    let scene_args = SceneArgs {
+        scene: args.sim.clone(),
+        seed: args.seed,
+        config: args.config.clone(),
+    };
+    let (scene, mut sim_config) = load_config(&scene_args)?;
+    if !matches!(scene, Scene::Dfts | Scene::Clutter) {
+        bail!(
+            "--sim {}: the DFTS workflow runs on the 5x scenes of the DFTS paper's rig, dfts or clutter",
+            scene.name()
+        );
+    }
+    sim_config.manipulator.start_focus_offset_um = args.start_offset_um;
+    let (width, height) = (sim_config.camera.width_px, sim_config.camera.height_px);
+    path.check_fits_view(width, height, template_margin_px(), PixelScale::new(sim_config.um_per_px())?)
+        .map_err(flag_error)?;
+    let mut inputs: Vec<&Path> = vec![args.path.as_path()];
+    inputs.extend(args.config.iter().map(|p| p.as_path()));
+    let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
+    let (mut rig, _sim) = sim_rig(sim_config, args.seed, scene.name(), schedule)?;
+    let observers = observers::standard(folder.path())?;
+    let mut run = Run::start(&mut rig, Workflow::Dfts, observers, cancel_on_interrupt());
+    let report = run_dfts(&mut run, &config, &path).map_err(flag_error)?;
+    let summary = run.close();
+    let out = folder.path();
+    write_json(out, "report.json", &report)?;
+    let files = report_page::write(out, &report)?;
+    let failure = failure_reason(&report.ending, &summary);
+    let done = conclude(folder, failure)?;
+    println!(
+        "dfts completed: overall tracked tip to path mean {} px; wrote {} to {}",
+        report
+            .overall
+            .as_ref()
+            .and_then(|o| o.tracked_to_path)
+            .map_or("–".into(), |f| format!("{:.3}", f.mean_px)),
+        files.join(", "),
+        done.display()
+    );
+    Ok(())
+}
