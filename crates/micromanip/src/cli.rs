@@ -271,15 +271,15 @@ pub struct TrackArgs {
     pub speed_um_per_s: Option<f64>,
     /// How the tip is found to start tracking: motion-cue (the tool must move), geometric
     /// (one frame), template (needs --template).
-    #[arg(long, default_value = "motion-cue")]
-    pub detector: String,
+    #[arg(long, value_enum, default_value_t = DetectorArg::MotionCue)]
+    pub detector: DetectorArg,
     /// Tip template for --detector template (its centre is the tip).
     #[arg(long)]
     pub template: Option<PathBuf>,
     /// The tool, for the geometric detector: steel (an opaque needle) or glass (a transparent
     /// pipette, whose apex is faint near focus).
-    #[arg(long, default_value = "steel")]
-    pub tool: String,
+    #[arg(long, value_enum, default_value_t = ToolArg::Steel)]
+    pub tool: ToolArg,
     /// Frame rate of a recorded sequence without truth.json, for timestamps.
     #[arg(long, default_value_t = 30.0)]
     pub fps: f64,

@@ -13,6 +13,7 @@
 //!   speed limits before it reaches the device.
 //! - [`ReplayCamera`]: plays a folder of PNG/TIFF frames (8- or 16-bit) in name order.
 //! - [`RecordingManipulator`]: a fake that logs commands, for safety tests.
+//! - [`script::MotionScript`]: scripted motions (line, square, circle, steps) by frame.
 //!
 //! ## Conventions
 //! Positions are [`mm_core::Point3<Um>`] in the robot frame; speeds in µm/s along the path;
@@ -43,6 +44,7 @@ pub mod limits;
 pub mod manipulator;
 pub mod recording;
 pub mod replay;
+pub mod script;
 
 pub use camera::{Camera, CameraFormat};
 pub use error::{DeviceError, RigError, RigErrorKind};

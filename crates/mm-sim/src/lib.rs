@@ -62,7 +62,8 @@ pub mod cutting;
 pub mod embryo;
 pub mod eval;
 pub mod motion;
-pub mod motions;
+/// Scripted motions (they live in `mm-rig`, which every rig shares).
+pub use mm_rig::script as motions;
 pub mod needle;
 pub mod optics;
 pub mod rig;

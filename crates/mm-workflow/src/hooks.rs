@@ -16,12 +16,12 @@ use crate::event::Phase;
 pub struct TrueTip {
     /// In the image, px.
     pub image_px: Point2<Px>,
-    /// In the robot frame (backlash and vibration included), µm.
-    pub robot_um: Point3<Um>,
-    /// Height above (+) or below (−) the focal plane, µm.
-    pub focus_offset_um: f64,
-    /// Height of the apex above the specimen's top (negative: inside it), µm.
-    pub above_specimen_um: f64,
+    /// In the robot frame (backlash and vibration included), µm, when known.
+    pub robot_um: Option<Point3<Um>>,
+    /// Height above (+) or below (−) the focal plane, µm, when known.
+    pub focus_offset_um: Option<f64>,
+    /// Height of the apex above the specimen's top (negative: inside it), µm, when known.
+    pub above_specimen_um: Option<f64>,
     /// Whether the tip is in the field of view.
     pub in_view: bool,
 }
@@ -55,8 +55,9 @@ pub trait Evaluator: Send {
     /// Where the frames come from, for reports ("simulator scene tissue seed 7").
     fn source(&self) -> String;
 
-    /// The tip at the last frame's mid-exposure.
-    fn tip(&self) -> Option<TrueTip>;
+    /// The tip at frame `frame_index`'s mid-exposure (the simulator knows the last grabbed
+    /// frame only, a recording every frame).
+    fn tip(&self, frame_index: u64) -> Option<TrueTip>;
 
     /// True cell labels at camera resolution (specimens with cells).
     fn labels(&self) -> Option<LabelImage> {
@@ -104,5 +105,40 @@ impl Pace for RealTime {
 
     fn is_simulated(&self) -> bool {
         false
+    }
+}
+
+/// Ground truth recorded beside a sequence of frames (`truth.csv` of `sim record`): the true
+/// tip per frame, by the frame's index in the sequence.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordedTruth {
+    source: String,
+    tips: Vec<Point2<Px>>,
+}
+
+impl RecordedTruth {
+    /// The true tips of frames 0, 1, … of `source`.
+    pub fn new(source: impl Into<String>, tips: Vec<Point2<Px>>) -> Self {
+        Self {
+            source: source.into(),
+            tips,
+        }
+    }
+}
+
+impl Evaluator for RecordedTruth {
+    fn source(&self) -> String {
+        self.source.clone()
+    }
+
+    fn tip(&self, frame_index: u64) -> Option<TrueTip> {
+        let index = usize::try_from(frame_index).ok()?;
+        self.tips.get(index).map(|&image_px| TrueTip {
+            image_px,
+            robot_um: None,
+            focus_offset_um: None,
+            above_specimen_um: None,
+            in_view: true,
+        })
     }
 }

@@ -315,7 +315,8 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
 
     /// The true tip at the last frame (evaluation only).
     pub fn true_tip(&self) -> Option<TrueTip> {
-        self.rig.evaluator.as_ref().and_then(|e| e.tip())
+        let frame = self.frame.info.index;
+        self.rig.evaluator.as_ref().and_then(|e| e.tip(frame))
     }
 
     /// Fails when the run was asked to stop or an observer failed.

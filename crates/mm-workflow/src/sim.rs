@@ -36,12 +36,12 @@ impl Evaluator for SimEvaluator {
         self.source.clone()
     }
 
-    fn tip(&self) -> Option<TrueTip> {
+    fn tip(&self, _frame_index: u64) -> Option<TrueTip> {
         self.truth.last_frame_tip().map(|t| TrueTip {
             image_px: t.tip_px,
-            robot_um: t.tip_robot_um,
-            focus_offset_um: t.focus_offset_um,
-            above_specimen_um: t.tip_stage_um.z - self.specimen_top_um,
+            robot_um: Some(t.tip_robot_um),
+            focus_offset_um: Some(t.focus_offset_um),
+            above_specimen_um: Some(t.tip_stage_um.z - self.specimen_top_um),
             in_view: t.in_view,
         })
     }

@@ -308,7 +308,7 @@ fn detect<C: Camera, M: Manipulator, F: Focus>(
         tip_direction_known: towards_tip.is_some(),
         truth: DetectTruth {
             error_px,
-            focus_offset_um: run.true_tip().map(|t| t.focus_offset_um),
+            focus_offset_um: run.true_tip().and_then(|t| t.focus_offset_um),
         },
     });
     // Without a direction the ROI is centred on the tip.
@@ -336,7 +336,7 @@ fn focus<C: Camera, M: Manipulator, F: Focus>(
         .round()
         .clamp(0.0, h - side) as u32;
     let start = run.position()?;
-    let start_offset = run.true_tip().map(|t| t.focus_offset_um);
+    let start_offset = run.true_tip().and_then(|t| t.focus_offset_um);
     let (mut search, measure): (Box<dyn FocusSearch>, FocusMeasureKind) = match config.focus {
         FocusStrategy::Dfts => (
             Box::new(DftsSearch::new(
@@ -377,7 +377,7 @@ fn focus<C: Camera, M: Manipulator, F: Focus>(
             FocusStep::Done(outcome) => break outcome,
         }
     };
-    let final_offset = run.true_tip().map(|t| t.focus_offset_um);
+    let final_offset = run.true_tip().and_then(|t| t.focus_offset_um);
     let z_work = run.position()?.z;
     run.info(format!(
         "focus: {} on {}: {} moves, {:.0} µm travel; tip {} → {} µm from focus (depth of field {dof_um:.1} µm)",

@@ -62,7 +62,7 @@ fn row_now<C: Camera, M: Manipulator, F: Focus>(
     row.segment = segment.map(SegmentId);
     row.true_x_px = truth.map(|t| t.image_px.x);
     row.true_y_px = truth.map(|t| t.image_px.y);
-    row.true_focus_offset_um = truth.map(|t| t.focus_offset_um);
+    row.true_focus_offset_um = truth.and_then(|t| t.focus_offset_um);
     row.z_offset_um = z_offset_um;
     row
 }

@@ -273,22 +273,20 @@ pub fn follow_lap<C: Camera, M: Manipulator, F: Focus>(
         let truth = run.true_tip();
         // Evaluation only: how far below the section's top the apex really is, and how far the
         // true tip is from the planned path.
-        let true_depth = truth.map(|t| -t.above_specimen_um);
+        let true_depth = truth.and_then(|t| t.above_specimen_um).map(|above| -above);
         if let Some(d) = true_depth {
             out.true_depths_um.push(d);
         }
-        let (true_um, error) = match truth {
-            Some(t) => {
-                let p = t.robot_um.xy();
-                let e = distance_to_polygon(p, &cut.points);
-                out.robot_errors_um.push(e);
-                let image_error = um_per_px * distance_to_polygon(t.image_px, &cut_px.points);
-                out.image_errors_um.push(image_error);
-                out.trace.points.push((k as f64 * dt_s, image_error));
-                (Some(p), Some(e))
-            }
-            None => (None, None),
-        };
+        if let Some(t) = truth {
+            let image_error = um_per_px * distance_to_polygon(t.image_px, &cut_px.points);
+            out.image_errors_um.push(image_error);
+            out.trace.points.push((k as f64 * dt_s, image_error));
+        }
+        let true_um = truth.and_then(|t| t.robot_um).map(|p| p.xy());
+        let error = true_um.map(|p| distance_to_polygon(p, &cut.points));
+        if let Some(e) = error {
+            out.robot_errors_um.push(e);
+        }
         let r = reference.at(k);
         let restarts = run.follower().map_or(0, |f| f.restarts());
         run.emit(Event::Trace(TraceRow::Dissect(DissectRow {

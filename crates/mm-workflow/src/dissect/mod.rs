@@ -204,7 +204,7 @@ fn conclude<C: Camera, M: Manipulator, F: Focus>(run: &mut Run<'_, C, M, F>, rep
         }
         report.grooves = evaluator.groove_coverage();
     }
-    report.truth_final_tip_above_section_um = run.true_tip().map(|t| t.above_specimen_um);
+    report.truth_final_tip_above_section_um = run.true_tip().and_then(|t| t.above_specimen_um);
     report.frames = run.frames();
     report.frames_lost = run.frames_lost();
     report.intact = report

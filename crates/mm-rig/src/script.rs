@@ -1,14 +1,16 @@
-//! Scripted tool motions for recordings: `line`, `square`, `circle`, `still`, `steps`.
+//! Scripted tool motions: `line`, `square`, `circle`, `still`, `steps`, for recordings and for
+//! tracking a tool that moves by a plan (on the simulator or on a rig).
 //!
 //! A script is driven once per frame with the manipulator's status and answers with the next
 //! command, if any. Paths are laid out in the robot frame around the start position, so in the
 //! image they appear rotated and scaled by the (unknown) mounting, as on a real rig.
 
 use mm_core::{Point3, Um};
-use mm_rig::{Command, ManipulatorStatus};
+use crate::manipulator::{Command, ManipulatorStatus};
 
 /// The kinds of motion.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum MotionKind {
     /// Back and forth along the robot's x axis.
     Line,
@@ -50,7 +52,7 @@ impl MotionKind {
 }
 
 /// Parameters of a motion.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MotionPlan {
     /// Which motion.
     pub kind: MotionKind,

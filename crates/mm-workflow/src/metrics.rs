@@ -1,0 +1,125 @@
+//! Tracking and detection accuracy against ground truth, in the papers' terms: Euclidean
+//! error, orthogonal distance to the known path (DFTS Fig. 5), and success rate against
+//! tolerance (DFTS Fig. 6), in pixels and micrometres. Evaluation only.
+
+use mm_core::{distance_to_polyline, Point2, Px};
+use serde::Serialize;
+
+/// Tolerances of the success-rate curve, px (DFTS Fig. 6 spans 1 to 60 px).
+pub const TOLERANCES_PX: [f64; 12] = [1.0, 2.0, 3.0, 4.0, 5.0, 7.5, 10.0, 15.0, 20.0, 30.0, 45.0, 60.0];
+
+/// One tolerance and the share of frames within it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct SuccessAt {
+    /// Tolerance, px.
+    pub tolerance_px: f64,
+    /// Tolerance, µm.
+    pub tolerance_um: f64,
+    /// Share of evaluated frames whose error is within the tolerance, 0 to 1.
+    pub success_rate: f64,
+}
+
+/// Accuracy of a run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AccuracyMetrics {
+    /// Frames with ground truth.
+    pub frames: usize,
+    /// Frames with an estimate (not lost).
+    pub frames_with_estimate: usize,
+    /// Mean Euclidean error over frames with an estimate, px.
+    pub mean_error_px: f64,
+    /// Largest Euclidean error, px.
+    pub max_error_px: f64,
+    /// Median Euclidean error, px.
+    pub median_error_px: f64,
+    /// Mean orthogonal distance of the estimates to the true path (polyline of true tips), px.
+    pub mean_orthogonal_px: f64,
+    /// The same errors in µm.
+    pub mean_error_um: f64,
+    /// Largest error, µm.
+    pub max_error_um: f64,
+    /// Mean orthogonal distance, µm.
+    pub mean_orthogonal_um: f64,
+    /// Success rate against tolerance; frames without an estimate count as failures.
+    pub success: Vec<SuccessAt>,
+}
+
+impl AccuracyMetrics {
+    /// The success rate at `tolerance_px`, when it is one of [`TOLERANCES_PX`].
+    pub fn success_within(&self, tolerance_px: f64) -> Option<f64> {
+        self.success
+            .iter()
+            .find(|s| s.tolerance_px == tolerance_px)
+            .map(|s| s.success_rate)
+    }
+}
+
+/// Metrics of `estimates` (None = no estimate that frame) against `truth`, with `um_per_px`
+/// for the µm figures.
+pub fn accuracy(estimates: &[Option<Point2<Px>>], truth: &[Point2<Px>], um_per_px: f64) -> AccuracyMetrics {
+    let n = truth.len().min(estimates.len());
+    let mut errors: Vec<f64> = Vec::new();
+    let mut orthogonal: Vec<f64> = Vec::new();
+    for (estimate, t) in estimates[..n].iter().zip(&truth[..n]) {
+        if let Some(e) = estimate {
+            errors.push(e.distance(t));
+            orthogonal.push(distance_to_polyline(*e, &truth[..n]));
+        }
+    }
+    let mean = |v: &[f64]| {
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
+    let mut sorted = errors.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
+    let max = sorted.last().copied().unwrap_or(f64::NAN);
+    let success = TOLERANCES_PX
+        .iter()
+        .map(|&tol| SuccessAt {
+            tolerance_px: tol,
+            tolerance_um: tol * um_per_px,
+            success_rate: if n == 0 {
+                f64::NAN
+            } else {
+                errors.iter().filter(|&&e| e <= tol).count() as f64 / n as f64
+            },
+        })
+        .collect();
+    AccuracyMetrics {
+        frames: n,
+        frames_with_estimate: errors.len(),
+        mean_error_px: mean(&errors),
+        max_error_px: max,
+        median_error_px: median,
+        mean_orthogonal_px: mean(&orthogonal),
+        mean_error_um: mean(&errors) * um_per_px,
+        max_error_um: max * um_per_px,
+        mean_orthogonal_um: mean(&orthogonal) * um_per_px,
+        success,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn lost_frames_count_as_failures_and_orthogonal_error_ignores_the_along_track_lag() {
+        let truth: Vec<Point2<Px>> = (0..10).map(|i| Point2::new(f64::from(i), 0.0)).collect();
+        // Lagging one sample along the line, 0.5 px across it; one frame lost.
+        let mut estimates: Vec<Option<Point2<Px>>> = (0..10).map(|i| Some(Point2::new(f64::from(i) - 1.0, 0.5))).collect();
+        estimates[3] = None;
+        let m = accuracy(&estimates, &truth, 2.0);
+        assert_eq!((m.frames, m.frames_with_estimate), (10, 9));
+        assert!((m.mean_error_px - 1.25f64.sqrt()).abs() < 1e-12);
+        // The first estimate lies before the polyline's start: its distance is to the end point.
+        assert!(m.mean_orthogonal_px < 0.6, "{}", m.mean_orthogonal_px);
+        assert_eq!(m.success_within(2.0), Some(0.9));
+        assert!((m.mean_error_um - 2.0 * m.mean_error_px).abs() < 1e-12);
+    }
+}
