@@ -7,6 +7,7 @@ use mm_workflow::calibrate::TrajectoryShape;
 use mm_workflow::dfts::{DepthCompensation, FocusStrategy};
 use mm_workflow::dissect::Trial;
 use mm_workflow::servo::PathController;
+use mm_workflow::focus::Measure;
 use mm_workflow::follow::{DetectorKind, ToolKind};
 
 /// Vision-guided robotic micromanipulation under a microscope. With no hardware attached, every
@@ -312,15 +313,15 @@ pub struct FocusArgs {
     pub start_offset_um: f64,
     /// Search: bracket (coarse bracket, then a fitted focus curve; fewer moves) or dfts (the
     /// DFTS paper's Table I).
-    #[arg(long, default_value = "bracket")]
-    pub strategy: String,
+    #[arg(long, value_enum, default_value_t = FocusSearchArg::Bracket)]
+    pub strategy: FocusSearchArg,
     /// Focus measure: histogram_variance (DFTS), normalized_variance, tenengrad, brenner,
     /// laplacian_variance.
-    #[arg(long, default_value = "tenengrad")]
-    pub measure: String,
+    #[arg(long, value_enum, default_value_t = MeasureArg::Tenengrad)]
+    pub measure: MeasureArg,
     /// The tool: steel (sharpest at focus) or glass (a phase object: the dip between halos).
-    #[arg(long, default_value = "steel")]
-    pub tool: String,
+    #[arg(long, value_enum, default_value_t = ToolArg::Steel)]
+    pub tool: ToolArg,
     /// Actuation speed the reported time is computed at, µm/s (the DFTS paper: 125).
     #[arg(long, default_value_t = 125.0, allow_negative_numbers = true)]
     pub speed_um_per_s: f64,
@@ -793,6 +794,34 @@ impl From<DepthArg> for DepthCompensation {
             DepthArg::Step => DepthCompensation::Step,
             DepthArg::Dither => DepthCompensation::Dither,
             DepthArg::None => DepthCompensation::None,
+        }
+    }
+}
+
+/// A focus measure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+#[value(rename_all = "snake_case")]
+pub enum MeasureArg {
+    /// DFTS σ_hist.
+    HistogramVariance,
+    /// Normalised variance.
+    NormalizedVariance,
+    /// Tenengrad.
+    Tenengrad,
+    /// Brenner's gradient.
+    Brenner,
+    /// Variance of the Laplacian.
+    LaplacianVariance,
+}
+
+impl From<MeasureArg> for Measure {
+    fn from(a: MeasureArg) -> Self {
+        match a {
+            MeasureArg::HistogramVariance => Measure::HistogramVariance,
+            MeasureArg::NormalizedVariance => Measure::NormalizedVariance,
+            MeasureArg::Tenengrad => Measure::Tenengrad,
+            MeasureArg::Brenner => Measure::Brenner,
+            MeasureArg::LaplacianVariance => Measure::LaplacianVariance,
         }
     }
 }

@@ -51,6 +51,7 @@ pub mod config;
 pub mod dfts;
 pub mod dissect;
 pub mod event;
+pub mod focus;
 pub mod follow;
 pub mod hooks;
 pub mod metrics;
