@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use mm_workflow::calibrate::TrajectoryShape;
+use mm_workflow::deform::DimpleFit;
 use mm_workflow::dfts::{DepthCompensation, FocusStrategy};
 use mm_workflow::dissect::Trial;
 use mm_workflow::servo::PathController;
@@ -99,8 +100,8 @@ pub struct DeformArgs {
     pub pipette_outer_diameter_um: f64,
     /// The curve fitted to the membrane at each pipette edge for the dimple angle: circle
     /// (over 4–50 px) or the paper's quadratic (over 4–25 px, its best window here).
-    #[arg(long, default_value = "circle")]
-    pub dimple_fit: String,
+    #[arg(long, value_enum, default_value_t = DimpleFitArg::Circle)]
+    pub dimple_fit: DimpleFitArg,
     /// Write an overlay image every this many frames (and the last).
     #[arg(long, default_value_t = 10)]
     pub overlay_every: u32,
@@ -822,6 +823,24 @@ impl From<MeasureArg> for Measure {
             MeasureArg::Tenengrad => Measure::Tenengrad,
             MeasureArg::Brenner => Measure::Brenner,
             MeasureArg::LaplacianVariance => Measure::LaplacianVariance,
+        }
+    }
+}
+
+/// The curve fitted at each pipette edge for the dimple angle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DimpleFitArg {
+    /// A circle over 4–50 px.
+    Circle,
+    /// The paper's quadratic over 4–25 px.
+    Quadratic,
+}
+
+impl From<DimpleFitArg> for DimpleFit {
+    fn from(a: DimpleFitArg) -> Self {
+        match a {
+            DimpleFitArg::Circle => DimpleFit::Circle,
+            DimpleFitArg::Quadratic => DimpleFit::Quadratic,
         }
     }
 }

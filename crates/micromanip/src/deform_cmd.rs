@@ -15,43 +15,54 @@
 //! mean distance of the contour to the true membrane.
 
 use std::fs;
-use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
-use mm_core::{Frame, ImageView, PixelFormat, Point2, Px};
-use mm_deform::contour::mean_distance_to_polygon;
-use mm_deform::dimple::DimpleModel;
-use mm_deform::regress::{fit_eq2, fit_eq3, Regression};
-use mm_deform::{DeformTracker, FrameResult, TrackerConfig};
-use mm_sim::embryo::{default_displacements_um, EmbryoConfig, EmbryoScene};
+use mm_core::{Frame, Point2, Px, SimClock};
+use mm_deform::regress::Regression;
+use mm_deform::FrameResult;
+use mm_rig::ReplayCamera;
+use mm_sim::embryo::{default_displacements_um, EmbryoConfig};
+use mm_workflow::deform::{regressions, run_deform, status, DeformConfig, DeformRow};
+use mm_workflow::follow::ToolKind;
+use mm_workflow::sim::{embryo_rig, EmbryoTruthSummary};
+use mm_workflow::{Ending, NoFocus, NoManipulator, Observers, RealTime, Rig, RigInfo, Run, Workflow};
+use serde::Serialize;
 use serde_json::{json, Value};
 
 use crate::cli::DeformArgs;
 use crate::draw::Canvas;
 use crate::html_report::HtmlReport;
-use crate::input::read_frame;
-use crate::output::{prepare_dir, write_png};
+use crate::observers::Terminal;
+use crate::output::write_png;
+use crate::run_folder::RunFolder;
+use crate::runner::{cancel_on_interrupt, conclude, failure_reason, flag_error, write_json};
 use crate::svg_plot::{plot, Series, Style, PALETTE};
 
 /// Pre-contact displacements prepended to the simulator's default run, µm: the pipette
 /// template and the undeformed circle come from these frames.
 const APPROACH_UM: [f64; 2] = [-100.0, -50.0];
-/// Embryo radii searched, µm (zebrafish, with chorion).
-const RADIUS_RANGE_UM: [f64; 2] = [180.0, 480.0];
-/// The paper's quadratic fits the membrane this far from each edge, px: its best window on the
-/// simulator (`mm-deform/tests/accuracy_on_sim.rs`).
-const QUADRATIC_FIT_LENGTH_PX: f64 = 25.0;
-/// Progress line every this many frames.
-const PROGRESS_EVERY: usize = 20;
-
 /// One processed frame, as written to `frames.csv`.
-struct Row {
+#[derive(Serialize)]
+struct CsvRow {
     embryo: u32,
     frame: usize,
-    result: FrameResult,
-    true_alpha: Option<f64>,
+    d_um: f64,
+    alpha_deg: Option<f64>,
+    status: &'static str,
+    reason: String,
+    tip_x_px: Option<f64>,
+    tip_y_px: Option<f64>,
+    true_alpha_deg: Option<f64>,
+    alpha_error_deg: Option<f64>,
     contour_error_px: Option<f64>,
+    pipette_ms: f64,
+    enhance_ms: f64,
+    track_ms: f64,
+    dimple_ms: f64,
+    total_ms: f64,
+    contour_px: String,
 }
 
 /// Where frames come from.
@@ -63,7 +74,7 @@ enum Source {
         displacements: Vec<f64>,
     },
     Frames {
-        paths: Vec<PathBuf>,
+        dir: PathBuf,
         displacements: Vec<f64>,
     },
 }
@@ -170,7 +181,10 @@ fn open_source(args: &DeformArgs) -> Result<(Source, f64, String)> {
                 bail!("--um-per-px must be a positive number, not {upp}");
             }
             Ok((
-                Source::Frames { paths, displacements },
+                Source::Frames {
+                    dir: dir.clone(),
+                    displacements,
+                },
                 upp,
                 format!("frames in {}", dir.display()),
             ))
@@ -185,18 +199,6 @@ fn reason_text(result: &FrameResult) -> String {
         .map(|f| f.to_string())
         .collect::<Vec<_>>()
         .join("; ")
-}
-
-fn status(result: &FrameResult) -> &'static str {
-    if result.contour_px.is_empty() {
-        "lost"
-    } else if !result.failures.is_empty() {
-        "partial"
-    } else if result.dimple.is_some() {
-        "measured"
-    } else {
-        "no_contact"
-    }
 }
 
 fn overlay(frame: &Frame, result: &FrameResult) -> Result<Frame> {
@@ -267,147 +269,92 @@ fn regression_md(title: &str, r: &Regression) -> String {
 /// Runs `deform`.
 pub fn run(args: &DeformArgs) -> Result<()> {
     let (source, um_per_px, what) = open_source(args)?;
-    if args.overlay_every == 0 {
-        bail!("--overlay-every must be at least 1");
-    }
-    let mut tracker_config =
-        TrackerConfig::for_optics(um_per_px, args.pipette_outer_diameter_um, RADIUS_RANGE_UM);
-    match args.dimple_fit.as_str() {
-        "circle" => {}
-        "quadratic" => {
-            tracker_config.dimple.model = DimpleModel::Quadratic;
-            tracker_config.dimple.fit_length_px = QUADRATIC_FIT_LENGTH_PX;
-        }
-        other => bail!("--dimple-fit {other:?}: expected circle or quadratic"),
-    }
-    tracker_config
-        .validate()
-        .context("deformation tracker configuration")?;
-    prepare_dir(&args.out, args.overwrite)?;
-    let overlay_dir = args.out.join("overlay");
+    let config = DeformConfig {
+        pipette_outer_diameter_um: args.pipette_outer_diameter_um,
+        dimple_fit: args.dimple_fit.into(),
+        overlay_every: args.overlay_every,
+    };
+    let tracker_config = config.tracker(um_per_px).map_err(flag_error)?;
+    let mut inputs: Vec<&Path> = args.config.iter().map(|p| p.as_path()).collect();
+    inputs.extend(args.frames.iter().map(|p| p.as_path()));
+    inputs.extend(args.displacements.iter().map(|p| p.as_path()));
+    let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
+    let overlay_dir = folder.path().join("overlay");
     fs::create_dir_all(&overlay_dir).with_context(|| format!("cannot create {}", overlay_dir.display()))?;
-    let csv_path = args.out.join("frames.csv");
-    let mut csv = std::io::BufWriter::new(
-        fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?,
-    );
-    writeln!(
-        csv,
-        "embryo,frame,d_um,alpha_deg,status,reason,tip_x_px,tip_y_px,true_alpha_deg,alpha_error_deg,contour_error_px,pipette_ms,enhance_ms,track_ms,dimple_ms,total_ms,contour_px"
-    )?;
-    let mut rows: Vec<Row> = Vec::new();
+    let mut rows: Vec<DeformRow> = Vec::new();
     let mut radii_um: Vec<Option<f64>> = Vec::new();
-    let mut truths: Vec<(u64, mm_sim::embryo::AlphaLaw, f64)> = Vec::new();
-    let mut frame = Frame::new(1, 1, PixelFormat::Gray8)?;
-    let mut luma = Vec::new();
+    let mut truths: Vec<EmbryoTruthSummary> = Vec::new();
+    let mut ending = Ending::Completed;
+    let mut failure = None;
+    let cancel = cancel_on_interrupt();
     let embryo_count = match &source {
         Source::Sim { embryos, .. } => *embryos,
         Source::Frames { .. } => 1,
     };
     for embryo in 0..embryo_count {
-        let mut tracker = DeformTracker::new(tracker_config)?;
-        let (mut scene, displacements, paths) = match &source {
+        let mut observers = Observers::default();
+        observers.add(Box::new(Terminal::new()))?;
+        let measured = match &source {
             Source::Sim {
-                config,
+                config: embryo_config,
                 first_seed,
                 displacements,
                 ..
             } => {
                 let seed = first_seed + u64::from(embryo);
-                let scene = EmbryoScene::new(config.clone(), seed)?;
-                truths.push((seed, scene.law(), scene.radius_um()));
-                (Some(scene), displacements.clone(), None)
+                let (mut rig, truth) = embryo_rig(embryo_config.clone(), seed, displacements.clone())?;
+                truths.push(truth);
+                let mut run = Run::start(&mut rig, Workflow::Deform, observers, cancel.clone());
+                let out = run_deform(&mut run, &config, embryo, displacements).map_err(flag_error)?;
+                (out, run.close())
             }
-            Source::Frames { paths, displacements } => (None, displacements.clone(), Some(paths)),
+            Source::Frames { dir, displacements } => {
+                let camera = ReplayCamera::open(dir)?;
+                let info = RigInfo {
+                    source: what.clone(),
+                    um_per_px: Some(um_per_px),
+                    tool: ToolKind::Glass,
+                    tool_elevation_deg: None,
+                    has_manipulator: false,
+                    depth_of_field_um: None,
+                };
+                let mut rig = Rig::new(
+                    camera,
+                    NoManipulator,
+                    None,
+                    None::<NoFocus>,
+                    info,
+                    Arc::new(SimClock::new()),
+                    Box::new(RealTime),
+                )?;
+                let mut run = Run::start(&mut rig, Workflow::Deform, observers, cancel.clone());
+                let out = run_deform(&mut run, &config, embryo, displacements).map_err(flag_error)?;
+                (out, run.close())
+            }
         };
-        let mut radius: Option<(f64, f64)> = None; // (d, r µm) of the earliest contour
-        for (index, &d) in displacements.iter().enumerate() {
-            let truth = match (&mut scene, paths) {
-                (Some(s), _) => Some(s.render(d, &mut frame)),
-                (None, Some(p)) => {
-                    frame = read_frame(&p[index])?;
-                    None
-                }
-                (None, None) => None,
-            };
-            frame.luma8_into(&mut luma);
-            let view = ImageView::from_slice(&luma, frame.width(), frame.height(), 1)?;
-            let result = tracker.process(view, d);
-            if !result.contour_px.is_empty() && radius.is_none_or(|(d0, _)| d < d0) {
-                radius = Some((d, um_per_px * (result.area_px / std::f64::consts::PI).sqrt()));
+        let (out, summary) = measured;
+        for (index, frame) in &out.overlays {
+            let path = overlay_dir.join(format!("embryo{embryo:02}_frame{index:04}.png"));
+            if let Some(row) = out.rows.get(*index) {
+                write_png(&overlay(frame, &row.result)?, &path)?;
             }
-            let (true_alpha, contour_error_px) = match &truth {
-                Some(t) => (
-                    t.alpha_deg,
-                    (!result.contour_px.is_empty())
-                        .then(|| mean_distance_to_polygon(&result.contour_px, &t.contour_px)),
-                ),
-                None => (None, None),
-            };
-            if index % args.overlay_every as usize == 0 || index + 1 == displacements.len() {
-                let path = overlay_dir.join(format!("embryo{embryo:02}_frame{index:04}.png"));
-                write_png(&overlay(&frame, &result)?, &path)?;
-            }
-            let ms = |ns: u64| ns as f64 * 1e-6;
-            let contour: Vec<String> = result
-                .contour_px
-                .iter()
-                .map(|p| format!("{:.2}:{:.2}", p.x, p.y))
-                .collect();
-            let alpha = result.alpha_deg();
-            let error = alpha.zip(true_alpha).map(|(a, t)| a - t);
-            let opt = |v: Option<f64>, digits: usize| v.map_or(String::new(), |v| format!("{v:.digits$}"));
-            writeln!(
-                csv,
-                "{embryo},{index},{d},{},{},\"{}\",{},{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{}",
-                opt(alpha, 3),
-                status(&result),
-                reason_text(&result).replace('"', "'"),
-                opt(result.pipette.as_ref().map(|p| p.tip_px.x), 2),
-                opt(result.pipette.as_ref().map(|p| p.tip_px.y), 2),
-                opt(true_alpha, 3),
-                opt(error, 3),
-                opt(contour_error_px, 3),
-                ms(result.timings.pipette_ns),
-                ms(result.timings.enhance_ns),
-                ms(result.timings.track_ns),
-                ms(result.timings.dimple_ns),
-                ms(result.timings.total_ns),
-                contour.join(" ")
-            )?;
-            if index % PROGRESS_EVERY == 0 {
-                eprintln!(
-                    "embryo {embryo} frame {index}/{}: d {d:.0} µm, α {}, {}",
-                    displacements.len(),
-                    opt(alpha, 1),
-                    status(&result)
-                );
-            }
-            rows.push(Row {
-                embryo,
-                frame: index,
-                result,
-                true_alpha,
-                contour_error_px,
-            });
         }
-        radii_um.push(radius.map(|r| r.1));
+        rows.extend(out.rows);
+        radii_um.push(out.radius_um);
+        if failure.is_none() {
+            failure = failure_reason(&out.ending, &summary);
+            ending = out.ending;
+        }
     }
-    csv.flush()
-        .with_context(|| format!("cannot write {}", csv_path.display()))?;
-
-    // Regression on the frames in contact with a measured angle, d ≥ 0.
-    let measured: Vec<&Row> = rows
+    let _ = &tracker_config;
+    write_frames_csv(&folder.path().join("frames.csv"), &rows)?;
+    let out = folder.path().to_path_buf();
+    let (eq2, eq3) = regressions(&rows, &radii_um);
+    let measured: Vec<&DeformRow> = rows
         .iter()
         .filter(|r| r.result.d_um >= 0.0 && r.result.alpha_deg().is_some())
         .collect();
     let d: Vec<f64> = measured.iter().map(|r| r.result.d_um).collect();
-    let alpha: Vec<f64> = measured.iter().filter_map(|r| r.result.alpha_deg()).collect();
-    let eq2 = fit_eq2(&d, &alpha).ok();
-    let r_per_row: Option<Vec<f64>> = measured.iter().map(|r| radii_um[r.embryo as usize]).collect();
-    let eq3 = match (&r_per_row, embryo_count > 1) {
-        (Some(r), true) => fit_eq3(&d, r, &alpha).ok(),
-        _ => None,
-    };
     let mut md = String::from("# Regression of ln α (paper Table 2)\n\n");
     if let Some(r) = &eq3 {
         md += &regression_md("(a) ln α on d², d and r (eq. 3)", r);
@@ -416,7 +363,7 @@ pub fn run(args: &DeformArgs) -> Result<()> {
         Some(r) => md += &regression_md("(b) ln α on d² and d (eq. 2)", r),
         None => md += "Too few measured frames for eq. 2.\n",
     }
-    fs::write(args.out.join("regression.md"), &md).context("cannot write regression.md")?;
+    fs::write(out.join("regression.md"), &md).context("cannot write regression.md")?;
 
     // Accuracy against the truth (simulator only).
     let alpha_errors: Vec<f64> = rows
@@ -452,13 +399,13 @@ pub fn run(args: &DeformArgs) -> Result<()> {
     let report = json!({
         "source": what,
         "um_per_px": um_per_px,
-        "dimple_fit": {"model": args.dimple_fit, "fit_length_px": tracker_config.dimple.fit_length_px},
+        "dimple_fit": {"model": config.dimple_fit, "fit_length_px": tracker_config.dimple.fit_length_px},
         "frames": rows.len(),
         "embryos": embryo_count,
         "measured_frames": measured.len(),
         "failures_by_reason": failures,
         "radius_um_measured": radii_um,
-        "truth": truths.iter().map(|(seed, law, r)| json!({"seed": seed, "c0": law.c0, "c1": law.c1, "c2": law.c2, "radius_um": r})).collect::<Vec<_>>(),
+        "truth": truths.iter().map(|t| json!({"seed": t.seed, "c0": t.law.c0, "c1": t.law.c1, "c2": t.law.c2, "radius_um": t.radius_um})).collect::<Vec<_>>(),
         "accuracy": if truths.is_empty() { Value::Null } else { json!({
             "contact_frames": contact_frames,
             "alpha_abs_error_deg": {"mean": mean(alpha_errors.iter().copied()), "max": max_abs(&alpha_errors), "count": alpha_errors.len()},
@@ -468,12 +415,9 @@ pub fn run(args: &DeformArgs) -> Result<()> {
         "regression_eq2": eq2.as_ref().map(regression_json),
         "regression_eq3": eq3.as_ref().map(regression_json),
         "timing": timing,
+        "ending": ending,
     });
-    fs::write(
-        args.out.join("report.json"),
-        serde_json::to_string_pretty(&report)?,
-    )
-    .context("cannot write report.json")?;
+    write_json(&out, "report.json", &report)?;
 
     // Plots.
     let mut by_embryo: Vec<Series> = (0..embryo_count)
@@ -501,7 +445,7 @@ pub fn run(args: &DeformArgs) -> Result<()> {
         });
     }
     let alpha_svg = plot("Dimple angle against displacement", "d (µm)", "α (°)", &by_embryo);
-    fs::write(args.out.join("alpha_vs_d.svg"), &alpha_svg).context("cannot write alpha_vs_d.svg")?;
+    fs::write(out.join("alpha_vs_d.svg"), &alpha_svg).context("cannot write alpha_vs_d.svg")?;
     let fit_svg = eq2.as_ref().map(|r| {
         let pts = measured
             .iter()
@@ -524,7 +468,7 @@ pub fn run(args: &DeformArgs) -> Result<()> {
         )
     });
     if let Some(svg) = &fit_svg {
-        fs::write(args.out.join("fit_vs_measured.svg"), svg).context("cannot write fit_vs_measured.svg")?;
+        fs::write(out.join("fit_vs_measured.svg"), svg).context("cannot write fit_vs_measured.svg")?;
     }
     let r_svg = (embryo_count > 1).then(|| {
         let pts = measured
@@ -548,7 +492,7 @@ pub fn run(args: &DeformArgs) -> Result<()> {
         )
     });
     if let Some(svg) = &r_svg {
-        fs::write(args.out.join("ln_alpha_vs_r.svg"), svg).context("cannot write ln_alpha_vs_r.svg")?;
+        fs::write(out.join("ln_alpha_vs_r.svg"), svg).context("cannot write ln_alpha_vs_r.svg")?;
     }
 
     // The page.
@@ -630,12 +574,48 @@ pub fn run(args: &DeformArgs) -> Result<()> {
             .heading("Overlay (last frame)")
             .image(&last_name, "contour, tip and tangent rays");
     }
-    page.write(&args.out.join("report.html"))?;
-    eprintln!(
-        "{} frames, {} measured; wrote frames.csv, regression.md, report.json, report.html to {}",
-        rows.len(),
-        measured.len(),
-        args.out.display()
+    page.write(&out.join("report.html"))?;
+    let (frames, measured_frames) = (rows.len(), measured.len());
+    let path = conclude(folder, failure)?;
+    println!(
+        "{frames} frames, {measured_frames} measured; wrote frames.csv, regression.md, report.json, report.html to {}",
+        path.display()
     );
     Ok(())
+}
+
+/// `frames.csv`: every frame of every embryo.
+fn write_frames_csv(path: &Path, rows: &[DeformRow]) -> Result<()> {
+    let mut csv = csv::Writer::from_path(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let ms = |ns: u64| ns as f64 * 1e-6;
+    for r in rows {
+        let result = &r.result;
+        let alpha = result.alpha_deg();
+        csv.serialize(CsvRow {
+            embryo: r.embryo,
+            frame: r.frame,
+            d_um: result.d_um,
+            alpha_deg: alpha,
+            status: status(result),
+            reason: reason_text(result),
+            tip_x_px: result.pipette.as_ref().map(|p| p.tip_px.x),
+            tip_y_px: result.pipette.as_ref().map(|p| p.tip_px.y),
+            true_alpha_deg: r.true_alpha,
+            alpha_error_deg: alpha.zip(r.true_alpha).map(|(a, t)| a - t),
+            contour_error_px: r.contour_error_px,
+            pipette_ms: ms(result.timings.pipette_ns),
+            enhance_ms: ms(result.timings.enhance_ns),
+            track_ms: ms(result.timings.track_ns),
+            dimple_ms: ms(result.timings.dimple_ns),
+            total_ms: ms(result.timings.total_ns),
+            contour_px: result
+                .contour_px
+                .iter()
+                .map(|p| format!("{:.2}:{:.2}", p.x, p.y))
+                .collect::<Vec<_>>()
+                .join(" "),
+        })
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    csv.flush().with_context(|| format!("cannot write {}", path.display()))
 }

@@ -73,6 +73,20 @@ pub trait Evaluator: Send {
     fn groove_coverage(&self) -> Option<Vec<f32>> {
         None
     }
+
+    /// The true membrane and dimple angle at frame `frame_index` (an injected embryo).
+    fn dimple(&self, _frame_index: u64) -> Option<DimpleTruth> {
+        None
+    }
+}
+
+/// The true membrane and dimple angle of an injected embryo.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DimpleTruth {
+    /// The dimple angle, degrees (none before contact).
+    pub alpha_deg: Option<f64>,
+    /// The membrane's contour, px.
+    pub contour_px: Vec<Point2<Px>>,
 }
 
 /// Disturbs a run from outside (fault injection and bumps, for the safety tests). Called before

@@ -48,6 +48,7 @@
 pub mod calibrate;
 pub mod cancel;
 pub mod config;
+pub mod deform;
 pub mod dfts;
 pub mod dissect;
 pub mod event;

@@ -108,6 +108,7 @@ failed_from!(
     mm_vision::error::VisionError,
     mm_calib::CalibError,
     mm_plan::PlanError,
+    mm_deform::DeformError,
     mm_core::CoreError
 );
 

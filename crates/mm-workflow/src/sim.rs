@@ -5,18 +5,19 @@
 //! waits ([`Pace`]), and turns scheduled faults and bumps into a [`Disturbance`] for the safety
 //! tests. A workflow run on this rig is the same code as on a real one.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use mm_core::LabelImage;
-use mm_rig::RigErrorKind;
+use mm_core::{Frame, LabelImage, PixelFormat};
+use mm_rig::{Camera, CameraFormat, RigError, RigErrorKind};
+use mm_sim::embryo::{EmbryoConfig, EmbryoScene};
 use mm_sim::{GroundTruth, Outcome, SimCamera, SimConfig, SimError, SimFocus, SimManipulator, Simulator};
 use serde::{Deserialize, Serialize};
 
 use crate::event::Phase;
 use crate::follow::ToolKind;
-use crate::hooks::{CellOutcome, Disturbance, Evaluator, Pace, TrueTip};
-use crate::rig::{LimitsError, Rig, RigInfo};
+use crate::hooks::{CellOutcome, DimpleTruth, Disturbance, Evaluator, Pace, TrueTip};
+use crate::rig::{LimitsError, NoFocus, NoManipulator, Rig, RigInfo};
 
 /// A rig made of the simulator's devices.
 pub type SimRig = Rig<SimCamera, SimManipulator, SimFocus>;
@@ -191,4 +192,145 @@ pub enum SimRigError {
     /// The guard refused the limits.
     #[error(transparent)]
     Limits(#[from] LimitsError),
+    /// The embryo scene refused its configuration.
+    #[error(transparent)]
+    Embryo(mm_sim::ConfigError),
+}
+
+/// The embryo-injection scene as a camera: grab `k` renders the embryo with the pipette at
+/// `displacements_um[k]`; the truth of the last frame is kept for [`embryo_rig`]'s evaluator.
+pub struct EmbryoCamera {
+    scene: EmbryoScene,
+    displacements_um: Vec<f64>,
+    next: usize,
+    truth: Arc<Mutex<Option<(u64, DimpleTruth)>>>,
+    width: u32,
+    height: u32,
+}
+
+impl std::fmt::Debug for EmbryoCamera {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EmbryoCamera")
+            .field("seed", &self.scene.seed())
+            .field("next", &self.next)
+            .field("frames", &self.displacements_um.len())
+            .finish()
+    }
+}
+
+impl Camera for EmbryoCamera {
+    type Error = RigError;
+
+    fn format(&self) -> CameraFormat {
+        CameraFormat {
+            width: self.width,
+            height: self.height,
+            pixel_format: PixelFormat::Gray8,
+            bit_depth: 8,
+            fps: EMBRYO_FPS,
+        }
+    }
+
+    fn grab(&mut self, frame: &mut Frame) -> Result<(), RigError> {
+        let Some(&d) = self.displacements_um.get(self.next) else {
+            return Err(RigError::EndOfStream {
+                frames: self.displacements_um.len() as u64,
+                path: std::path::PathBuf::from(format!("embryo scene seed {}", self.scene.seed())),
+            });
+        };
+        let truth = self.scene.render(d, frame);
+        frame.info.index = self.next as u64;
+        *self.truth.lock().unwrap_or_else(|p| p.into_inner()) = Some((
+            self.next as u64,
+            DimpleTruth {
+                alpha_deg: truth.alpha_deg,
+                contour_px: truth.contour_px,
+            },
+        ));
+        self.next += 1;
+        Ok(())
+    }
+}
+
+/// Frame rate the embryo scene is replayed at (frames are rendered per displacement, not in
+/// time).
+const EMBRYO_FPS: f64 = 30.0;
+
+struct EmbryoEvaluator {
+    source: String,
+    truth: Arc<Mutex<Option<(u64, DimpleTruth)>>>,
+}
+
+impl Evaluator for EmbryoEvaluator {
+    fn source(&self) -> String {
+        self.source.clone()
+    }
+
+    fn tip(&self, _frame_index: u64) -> Option<TrueTip> {
+        None
+    }
+
+    fn dimple(&self, frame_index: u64) -> Option<DimpleTruth> {
+        self.truth
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .as_ref()
+            .filter(|(frame, _)| *frame == frame_index)
+            .map(|(_, t)| t.clone())
+    }
+}
+
+/// A rig of one simulated embryo (`seed`) under injection: its camera renders a frame per
+/// displacement; no manipulator moves (the displacements are the scene's).
+pub fn embryo_rig(
+    config: EmbryoConfig,
+    seed: u64,
+    displacements_um: Vec<f64>,
+) -> Result<(Rig<EmbryoCamera, NoManipulator, NoFocus>, EmbryoTruthSummary), SimRigError> {
+    let scene = EmbryoScene::new(config.clone(), seed).map_err(SimRigError::Embryo)?;
+    let summary = EmbryoTruthSummary {
+        seed,
+        law: scene.law(),
+        radius_um: scene.radius_um(),
+    };
+    let truth = Arc::new(Mutex::new(None));
+    let source = format!("simulator scene embryo seed {seed}");
+    let camera = EmbryoCamera {
+        scene,
+        displacements_um,
+        next: 0,
+        truth: truth.clone(),
+        width: config.camera.width_px,
+        height: config.camera.height_px,
+    };
+    let info = RigInfo {
+        source: source.clone(),
+        um_per_px: Some(config.um_per_px()),
+        tool: ToolKind::Glass,
+        tool_elevation_deg: None,
+        has_manipulator: false,
+        depth_of_field_um: None,
+    };
+    let rig = Rig::new(
+        camera,
+        NoManipulator,
+        None,
+        None,
+        info,
+        Arc::new(mm_core::SimClock::new()),
+        Box::new(crate::hooks::RealTime),
+    )?
+    .with_evaluator(Box::new(EmbryoEvaluator { source, truth }));
+    Ok((rig, summary))
+}
+
+/// A simulated embryo's true law and radius (evaluation only).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EmbryoTruthSummary {
+    /// Its seed.
+    pub seed: u64,
+    /// Its dimple-angle law (eq. 2's coefficients).
+    pub law: mm_sim::embryo::AlphaLaw,
+    /// Its radius, µm.
+    pub radius_um: f64,
 }
