@@ -10,16 +10,17 @@
 //!
 //! Every driver is written from protocol facts (command tables, byte layouts, timing rules);
 //! no vendor code is translated. Encoding and decoding are pure functions on byte slices
-//! ([`smcp`]), tested against golden bytes.
+//! ([`smcp`], [`scientifica::proto`]), tested against golden bytes.
 //!
 //! ## Entry points
 //! - [`sensapex::Sensapex::open`]: a Sensapex uMp-3/uMp-4 over UDP (SMCP v1), unicast to a
 //!   configured address; [`sensapex::discover`] pings configured addresses.
+//! - [`scientifica::Scientifica::open`]: a Scientifica LinLab v2/v3 card (ASCII over serial).
 //! - [`transport::SerialTransport`]: the serial port (or a pty pair for tests) under the
 //!   serial drivers, behind the small [`transport::Transport`] trait.
 //! - [`time::DriverClock`]: the time a driver runs on: [`time::RealTime`] on a rig,
 //!   [`time::VirtualTime`] in lockstep with fakes in tests.
-//! - `fake::sensapex`: the fakes; `fake::axis::AxisModel` the axes
+//! - `fake::{sensapex, scientifica}`: the fakes; `fake::axis::AxisModel` the axes
 //!   they move.
 //!
 //! ## Conventions
@@ -51,6 +52,7 @@
 
 #[cfg(feature = "fake")]
 pub mod fake;
+pub mod scientifica;
 pub mod sensapex;
 pub mod smcp;
 pub mod time;

@@ -124,10 +124,21 @@ impl SerialTransport {
     }
 }
 
+/// `serialport` keeps only nix's description of an errno; EIO ("I/O error": the other end of
+/// a pty closed, a USB adapter unplugged) becomes a broken pipe, so it reads as a
+/// disconnection.
+fn gone_if_eio(e: io::Error) -> io::Error {
+    if e.kind() == io::ErrorKind::Other && e.to_string() == "I/O error" {
+        io::Error::new(io::ErrorKind::BrokenPipe, "serial line gone (EIO)")
+    } else {
+        e
+    }
+}
+
 impl Transport for SerialTransport {
     fn write_all(&mut self, bytes: &[u8]) -> io::Result<()> {
-        self.port.write_all(bytes)?;
-        self.port.flush()
+        self.port.write_all(bytes).map_err(gone_if_eio)?;
+        self.port.flush().map_err(gone_if_eio)
     }
 
     fn read(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
@@ -138,12 +149,14 @@ impl Transport for SerialTransport {
         match self.port.read(buf) {
             Ok(n) => Ok(n),
             Err(e) if e.kind() == io::ErrorKind::TimedOut || e.kind() == io::ErrorKind::WouldBlock => Ok(0),
-            Err(e) => Err(e),
+            Err(e) => Err(gone_if_eio(e)),
         }
     }
 
     fn clear_input(&mut self) -> io::Result<()> {
-        self.port.clear(ClearBuffer::Input).map_err(io::Error::from)
+        self.port
+            .clear(ClearBuffer::Input)
+            .map_err(|e| gone_if_eio(io::Error::from(e)))
     }
 
     fn set_baud_rate(&mut self, baud: u32) -> io::Result<()> {

@@ -134,6 +134,11 @@ impl AxisModel {
         self.mechanics_moving() || !self.plan.is_empty()
     }
 
+    /// Path speed of x, y, z now, µm/s.
+    pub fn speed_um_per_s(&self) -> f64 {
+        self.xyz.velocity().norm()
+    }
+
     /// Per-axis "moving" flags (non-zero velocity).
     pub fn axes_moving(&self) -> [bool; MAX_AXES] {
         let v = self.xyz.velocity();
