@@ -10,17 +10,18 @@
 //!
 //! Every driver is written from protocol facts (command tables, byte layouts, timing rules);
 //! no vendor code is translated. Encoding and decoding are pure functions on byte slices
-//! ([`smcp`], [`scientifica::proto`]), tested against golden bytes.
+//! ([`smcp`], [`scientifica::proto`], [`sutter::proto`]), tested against golden bytes.
 //!
 //! ## Entry points
 //! - [`sensapex::Sensapex::open`]: a Sensapex uMp-3/uMp-4 over UDP (SMCP v1), unicast to a
 //!   configured address; [`sensapex::discover`] pings configured addresses.
 //! - [`scientifica::Scientifica::open`]: a Scientifica LinLab v2/v3 card (ASCII over serial).
+//! - [`sutter::Sutter::open`]: a Sutter MPC-200/325/385 (binary over serial, 128000 baud).
 //! - [`transport::SerialTransport`]: the serial port (or a pty pair for tests) under the
 //!   serial drivers, behind the small [`transport::Transport`] trait.
 //! - [`time::DriverClock`]: the time a driver runs on: [`time::RealTime`] on a rig,
 //!   [`time::VirtualTime`] in lockstep with fakes in tests.
-//! - `fake::{sensapex, scientifica}`: the fakes; `fake::axis::AxisModel` the axes
+//! - `fake::{sensapex, scientifica, sutter}`: the fakes; `fake::axis::AxisModel` the axes
 //!   they move.
 //!
 //! ## Conventions
@@ -55,5 +56,6 @@ pub mod fake;
 pub mod scientifica;
 pub mod sensapex;
 pub mod smcp;
+pub mod sutter;
 pub mod time;
 pub mod transport;

@@ -2,7 +2,7 @@
 //! over the simulator's mechanics ([`axis::AxisModel`]), with switchable faults.
 //!
 //! Each fake starts on an address or a pty ([`sensapex::SensapexFake::start`],
-//! [`scientifica::ScientificaFake::start_pty`]), runs on its own
+//! [`scientifica::ScientificaFake::start_pty`], [`sutter::SutterFake::start_pty`]), runs on its own
 //! thread until dropped, and lets a test (or a person running `micromanip devices fake …`)
 //! read the true axis positions, see every command it received, and switch faults on and off
 //! while it runs. Time is a [`crate::time::FakeTime`]: real, or following a
@@ -14,6 +14,7 @@
 pub mod axis;
 pub mod scientifica;
 pub mod sensapex;
+pub mod sutter;
 
 use std::collections::VecDeque;
 use std::sync::{Mutex, MutexGuard, PoisonError};

@@ -216,7 +216,8 @@ fn run<L: Transport>(mut link: L, state: Arc<Mutex<State>>, stop: Arc<AtomicBool
         };
         let now = time.now();
         let mut s = lock(&state);
-        s.model.advance_to(now);
+        // Commands are taken at the instant the fake last caught up with (the driver wrote
+        // them before any later advance of the clock), then the axes move on to `now`.
         for &b in &buf[..n] {
             if b == b'\r' {
                 let text = String::from_utf8_lossy(&line).into_owned();
@@ -226,6 +227,7 @@ fn run<L: Transport>(mut link: L, state: Arc<Mutex<State>>, stop: Arc<AtomicBool
                 line.push(b);
             }
         }
+        s.model.advance_to(now);
         s.out.flush(&mut link);
         drop(s);
         time.caught_up(now);

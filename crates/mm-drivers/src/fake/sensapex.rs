@@ -294,8 +294,10 @@ fn run(socket: UdpSocket, state: Arc<Mutex<State>>, stop: Arc<AtomicBool>, time:
             s.incoming += 1;
             let dropped = s.faults.drop_incoming.hits(s.incoming);
             if !dropped {
-                s.model.advance_to(now);
-                s.handle(&socket, &bytes, from, now, &real);
+                // A request is taken at the instant the fake last caught up with: the driver
+                // sent it before any later advance of the clock.
+                let at = s.model.now();
+                s.handle(&socket, &bytes, from, at, &real);
             }
         }
         s.advance(&socket, now, &real);
