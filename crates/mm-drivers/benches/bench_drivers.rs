@@ -14,9 +14,13 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use mm_core::{Clock, Point3, RealClock};
+use mm_drivers::fake::scientifica::{ScientificaFake, ScientificaFakeConfig};
 use mm_drivers::fake::sensapex::{SensapexFake, SensapexFakeConfig};
+use mm_drivers::fake::sutter::{SutterFake, SutterFakeConfig};
+use mm_drivers::scientifica::{Scientifica, ScientificaConfig};
 use mm_drivers::sensapex::{Sensapex, SensapexConfig};
 use mm_drivers::smcp::{self, msg, options, Frame, Header};
+use mm_drivers::sutter::{Sutter, SutterConfig};
 use mm_drivers::time::{DriverClock, FakeTime, VirtualTime};
 use mm_rig::Manipulator;
 
@@ -137,4 +141,27 @@ fn sensapex_move_to_round_trip(bencher: divan::Bencher) {
             .move_to(Point3::new(x, 10_000.0, 10_000.0), 1000.0)
             .unwrap()
     });
+}
+
+#[divan::bench]
+fn scientifica_position_round_trip_pty(bencher: divan::Bencher) {
+    let time = VirtualTime::new();
+    let (_fake, link) = ScientificaFake::start_pty(
+        ScientificaFakeConfig::default(),
+        FakeTime::Virtual(time.follower()),
+    )
+    .unwrap();
+    let clock: Arc<dyn DriverClock> = Arc::new(time);
+    let mut card = Scientifica::open(link, ScientificaConfig::default(), clock).unwrap();
+    bencher.bench_local(|| card.position().unwrap());
+}
+
+#[divan::bench]
+fn sutter_position_round_trip_pty(bencher: divan::Bencher) {
+    let time = VirtualTime::new();
+    let (_fake, link) =
+        SutterFake::start_pty(SutterFakeConfig::default(), FakeTime::Virtual(time.follower())).unwrap();
+    let clock: Arc<dyn DriverClock> = Arc::new(time);
+    let mut arm = Sutter::open(link, SutterConfig::default(), clock).unwrap();
+    bencher.bench_local(|| arm.position().unwrap());
 }
