@@ -392,7 +392,7 @@ mod tests {
         fn name(&self) -> &'static str {
             "told"
         }
-        fn detect(&mut self, _frame: &Frame) -> Result<Option<Detection>, VisionError> {
+        fn detect(&mut self, _frame: &Frame) -> std::result::Result<Option<Detection>, VisionError> {
             Ok(self.0.get().map(|position| Detection {
                 position,
                 confidence: 1.0,
