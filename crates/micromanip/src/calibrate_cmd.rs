@@ -53,7 +53,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let inputs: Vec<&Path> = args.config.iter().map(|p| p.as_path()).collect();
     let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
     let (mut rig, _sim) = sim_rig(sim_config, args.seed, scene.name(), Vec::new())?;
-    let observers = observers::standard(folder.path())?;
+    let observers = observers::standard(folder.path(), args.record)?;
     let mut run = Run::start(&mut rig, Workflow::Calibrate, observers, cancel_on_interrupt());
     let report = run_calibrate(&mut run, &config).map_err(flag_error)?;
     let summary = run.close();

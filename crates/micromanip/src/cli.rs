@@ -7,9 +7,9 @@ use mm_workflow::calibrate::TrajectoryShape;
 use mm_workflow::deform::DimpleFit;
 use mm_workflow::dfts::{DepthCompensation, FocusStrategy};
 use mm_workflow::dissect::Trial;
-use mm_workflow::servo::PathController;
 use mm_workflow::focus::Measure;
 use mm_workflow::follow::{DetectorKind, ToolKind};
+use mm_workflow::servo::PathController;
 
 /// Vision-guided robotic micromanipulation under a microscope. With no hardware attached, every
 /// command runs on the built-in simulated rig.
@@ -67,6 +67,23 @@ pub enum Command {
     /// Embryo injection: track the membrane and the dimple angle per frame (Snake), regress
     /// ln α on the displacement (and radius); frames.csv, regression, plots, overlays, report.
     Deform(DeformArgs),
+    /// Re-run detection, tracking and the Kalman filter on a run's recording (`--record`) and
+    /// report where the estimates differ from the recorded ones; writes report.json and
+    /// replay.csv.
+    Replay(ReplayArgs),
+}
+
+/// `micromanip replay ...`
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The run folder (made with --record).
+    pub run: PathBuf,
+    /// Output folder (must not exist, or be empty, unless --overwrite).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replace an existing output folder.
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
 /// `micromanip deform ...`
@@ -105,6 +122,10 @@ pub struct DeformArgs {
     /// Write an overlay image every this many frames (and the last).
     #[arg(long, default_value_t = 10)]
     pub overlay_every: u32,
+    /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
+    /// large: a lossless PNG per frame).
+    #[arg(long)]
+    pub record: bool,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,
@@ -168,6 +189,10 @@ pub struct DftsArgs {
     /// plane by DZ µm at that frame of the phase (a bumped focus knob; default phase: servo).
     #[arg(long, allow_negative_numbers = true)]
     pub sim_defocus_um: Option<String>,
+    /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
+    /// large: a lossless PNG per frame).
+    #[arg(long)]
+    pub record: bool,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,
@@ -235,6 +260,10 @@ pub struct DissectArgs {
     /// the tilted needle ploughs behind its apex grows with depth and damages the cell).
     #[arg(long, allow_negative_numbers = true)]
     pub depth_um: Option<f64>,
+    /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
+    /// large: a lossless PNG per frame).
+    #[arg(long)]
+    pub record: bool,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,
@@ -285,6 +314,10 @@ pub struct TrackArgs {
     /// Frame rate of a recorded sequence without truth.json, for timestamps.
     #[arg(long, default_value_t = 30.0)]
     pub fps: f64,
+    /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
+    /// large: a lossless PNG per frame).
+    #[arg(long)]
+    pub record: bool,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,
@@ -332,6 +365,10 @@ pub struct FocusArgs {
     /// Stack: side of the region of interest centred on the detected tip, px.
     #[arg(long, default_value_t = 32)]
     pub roi_px: u32,
+    /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
+    /// large: a lossless PNG per frame).
+    #[arg(long)]
+    pub record: bool,
     /// Output folder for --sim (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -464,6 +501,10 @@ pub struct CalibrateArgs {
     /// geometric.
     #[arg(long, value_enum, default_value_t = SeekDetectorArg::MotionCue)]
     pub detector: SeekDetectorArg,
+    /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
+    /// large: a lossless PNG per frame).
+    #[arg(long)]
+    pub record: bool,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,

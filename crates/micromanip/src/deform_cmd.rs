@@ -294,6 +294,10 @@ pub fn run(args: &DeformArgs) -> Result<()> {
     for embryo in 0..embryo_count {
         let mut observers = Observers::default();
         observers.add(Box::new(Terminal::new()))?;
+        if args.record {
+            let dir = folder.path().join(format!("embryo{embryo:02}"));
+            observers.add(Box::new(crate::record::Recorder::create(&dir)?))?;
+        }
         let measured = match &source {
             Source::Sim {
                 config: embryo_config,
@@ -586,7 +590,8 @@ pub fn run(args: &DeformArgs) -> Result<()> {
 
 /// `frames.csv`: every frame of every embryo.
 fn write_frames_csv(path: &Path, rows: &[DeformRow]) -> Result<()> {
-    let mut csv = csv::Writer::from_path(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut csv =
+        csv::Writer::from_path(path).with_context(|| format!("cannot create {}", path.display()))?;
     let ms = |ns: u64| ns as f64 * 1e-6;
     for r in rows {
         let result = &r.result;
@@ -617,5 +622,6 @@ fn write_frames_csv(path: &Path, rows: &[DeformRow]) -> Result<()> {
         })
         .with_context(|| format!("cannot write {}", path.display()))?;
     }
-    csv.flush().with_context(|| format!("cannot write {}", path.display()))
+    csv.flush()
+        .with_context(|| format!("cannot write {}", path.display()))
 }

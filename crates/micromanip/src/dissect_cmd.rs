@@ -62,7 +62,11 @@ pub fn run(args: &DissectArgs) -> Result<()> {
         plane_above_section_um: 1.0,
     };
     config.validate(args.masks.is_some()).map_err(flag_error)?;
-    let schedule = schedule(args.sim_fault.as_deref(), args.sim_defocus_um.as_deref(), Phase::Cutting)?;
+    let schedule = schedule(
+        args.sim_fault.as_deref(),
+        args.sim_defocus_um.as_deref(),
+        Phase::Cutting,
+    )?;
     let (width, height) = (sim_config.camera.width_px, sim_config.camera.height_px);
     let masks = match &args.masks {
         Some(path) => {
@@ -79,7 +83,7 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     inputs.extend(args.masks.iter().map(|p| p.as_path()));
     let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
     let (mut rig, _sim) = sim_rig(sim_config, args.seed, scene.name(), schedule)?;
-    let observers = observers::standard(folder.path())?;
+    let observers = observers::standard(folder.path(), args.record)?;
     let mut run = Run::start(&mut rig, Workflow::Dissect, observers, cancel_on_interrupt());
     let report = run_dissect(&mut run, &config, masks).map_err(flag_error)?;
     let summary = run.close();

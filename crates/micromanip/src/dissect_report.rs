@@ -81,7 +81,11 @@ pub fn write(out: &Path, report: &DissectReport, section: &Frame) -> Result<()> 
                 c.true_cell.map_or("–".into(), |t| t.to_string()),
                 number(c.mask_iou, 2),
                 c.outcome.clone().unwrap_or_else(|| "–".into()),
-                if c.completed { "whole".into() } else { "stopped".into() },
+                if c.completed {
+                    "whole".into()
+                } else {
+                    "stopped".into()
+                },
                 number(c.path_error_um.map(|s| s.mean), 3),
                 number(c.path_error_um.map(|s| s.max), 3),
                 number(Some(c.time_s), 1),

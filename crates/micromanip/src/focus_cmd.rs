@@ -45,7 +45,10 @@ fn run_sim(args: &FocusArgs, scene: &str) -> Result<()> {
         speed_um_per_s: args.speed_um_per_s,
     };
     if !(config.speed_um_per_s.is_finite() && config.speed_um_per_s > 0.0) {
-        bail!("--speed-um-per-s must be a positive number, not {}", config.speed_um_per_s);
+        bail!(
+            "--speed-um-per-s must be a positive number, not {}",
+            config.speed_um_per_s
+        );
     }
     let scene_args = SceneArgs {
         scene: scene.to_owned(),
@@ -60,7 +63,7 @@ fn run_sim(args: &FocusArgs, scene: &str) -> Result<()> {
     let inputs: Vec<&Path> = args.config.iter().map(|p| p.as_path()).collect();
     let folder = RunFolder::create(out, args.overwrite, &inputs)?;
     let (mut rig, _sim) = sim_rig(sim_config, args.seed, scene.name(), Vec::new())?;
-    let observers = observers::standard(folder.path())?;
+    let observers = observers::standard(folder.path(), args.record)?;
     let mut run = Run::start(&mut rig, Workflow::Focus, observers, cancel_on_interrupt());
     let report = run_focus(&mut run, &config).map_err(flag_error)?;
     let summary = run.close();
@@ -167,7 +170,8 @@ fn run_stack(args: &FocusArgs, dir: &Path) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("{e}: {}", dir.display()))?;
     let mut json = serde_json::to_value(&choice)?;
     json["file"] = serde_json::Value::String(paths[choice.plane].display().to_string());
-    json["tool"] = serde_json::Value::String(mm_workflow::follow::ToolKind::from(args.tool).name().to_owned());
+    json["tool"] =
+        serde_json::Value::String(mm_workflow::follow::ToolKind::from(args.tool).name().to_owned());
     println!("{json}");
     Ok(())
 }

@@ -9,7 +9,12 @@ use mm_workflow::sim::{Scheduled, SimAction};
 use mm_workflow::Phase;
 
 /// Splits `VALUE@[PHASE:]FRAME`.
-fn at_frame<'a>(flag: &str, value: &'a str, what: &str, default_phase: Phase) -> Result<(&'a str, Phase, u64)> {
+fn at_frame<'a>(
+    flag: &str,
+    value: &'a str,
+    what: &str,
+    default_phase: Phase,
+) -> Result<(&'a str, Phase, u64)> {
     let Some((head, at)) = value.rsplit_once('@') else {
         bail!(
             "{flag} {value:?} must be {what}@FRAME or {what}@PHASE:FRAME (FRAME: frames into the phase, from 0; \

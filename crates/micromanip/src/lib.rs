@@ -41,6 +41,7 @@ pub mod metrics;
 pub mod observers;
 pub mod output;
 pub mod plan_cmd;
+pub mod record;
 pub mod run_folder;
 pub mod runner;
 pub mod segment_cmd;
@@ -80,6 +81,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::Dissect(args) => dissect_cmd::run(&args),
         cli::Command::Dfts(args) => dfts::run(&args),
         cli::Command::Deform(args) => deform_cmd::run(&args),
+        cli::Command::Replay(args) => record::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -92,7 +92,10 @@ impl Observer for Terminal {
             Event::Info { message } => self.line(message),
             Event::Warning { message } => self.line(&format!("warning: {message}")),
             Event::CellStarted { cell, index, count } => {
-                self.line(&format!("cell {cell} ({} of {count}): moving to the start", index + 1));
+                self.line(&format!(
+                    "cell {cell} ({} of {count}): moving to the start",
+                    index + 1
+                ));
             }
             Event::CellFinished {
                 cell,
@@ -144,7 +147,8 @@ impl TraceCsv {
 
     fn write<R: Serialize>(&mut self, row: &R) -> Result<(), ObserverError> {
         let path = &self.path;
-        let fail = |e: &dyn std::fmt::Display| ObserverError::new(format!("cannot write {}: {e}", path.display()));
+        let fail =
+            |e: &dyn std::fmt::Display| ObserverError::new(format!("cannot write {}: {e}", path.display()));
         if self.writer.is_none() {
             let file = fs::File::create(path).map_err(|e| fail(&e))?;
             self.writer = Some(csv::Writer::from_writer(BufWriter::new(file)));
@@ -209,7 +213,8 @@ impl Observer for CommandsCsv {
             return Ok(());
         };
         let path = &self.path;
-        let fail = |e: &dyn std::fmt::Display| ObserverError::new(format!("cannot write {}: {e}", path.display()));
+        let fail =
+            |e: &dyn std::fmt::Display| ObserverError::new(format!("cannot write {}: {e}", path.display()));
         if self.writer.is_none() {
             let file = fs::File::create(path).map_err(|e| fail(&e))?;
             self.writer = Some(csv::Writer::from_writer(BufWriter::new(file)));
@@ -248,16 +253,21 @@ impl Observer for CommandsCsv {
 }
 
 fn file_name(path: &Path) -> String {
-    path.file_name()
-        .map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned())
+    path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
 }
 
 /// The observers of a command-line run writing into `folder`: the terminal, `trace.csv` and
-/// `commands.csv`.
-pub fn standard(folder: &Path) -> Result<Observers, ObserverError> {
+/// `commands.csv`, and with `record` the recorder (`record/`).
+pub fn standard(folder: &Path, record: bool) -> anyhow::Result<Observers> {
     let mut observers = Observers::default();
     observers.add(Box::new(Terminal::new()))?;
     observers.add(Box::new(TraceCsv::new(folder.join("trace.csv"))))?;
     observers.add(Box::new(CommandsCsv::new(folder.join("commands.csv"))))?;
+    if record {
+        observers.add(Box::new(crate::record::Recorder::create(folder)?))?;
+    }
     Ok(observers)
 }

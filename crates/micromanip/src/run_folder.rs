@@ -116,7 +116,8 @@ impl RunFolder {
     pub fn fail(mut self, reason: &str) -> Result<PathBuf> {
         self.done = true;
         let marker = self.work.join(FAILED_FILE);
-        fs::write(&marker, format!("{reason}\n")).with_context(|| format!("cannot write {}", marker.display()))?;
+        fs::write(&marker, format!("{reason}\n"))
+            .with_context(|| format!("cannot write {}", marker.display()))?;
         self.move_into_place()
     }
 
@@ -151,7 +152,8 @@ impl RunFolder {
             )
         })?;
         if let Some(aside) = old {
-            fs::remove_dir_all(&aside).with_context(|| format!("cannot remove the old run {}", aside.display()))?;
+            fs::remove_dir_all(&aside)
+                .with_context(|| format!("cannot remove the old run {}", aside.display()))?;
         }
         Ok(self.target.clone())
     }
@@ -181,18 +183,29 @@ mod tests {
         let out = dir.path().join("run");
         fs::create_dir(&out).unwrap();
         fs::write(out.join("stale.json"), "old").unwrap();
-        assert!(RunFolder::create(&out, false, &[]).is_err(), "non-empty without --overwrite");
+        assert!(
+            RunFolder::create(&out, false, &[]).is_err(),
+            "non-empty without --overwrite"
+        );
         let folder = RunFolder::create(&out, true, &[]).unwrap();
         fs::write(folder.path().join("report.json"), "{}").unwrap();
-        assert!(out.join("stale.json").exists(), "the old run stays until the new one is complete");
+        assert!(
+            out.join("stale.json").exists(),
+            "the old run stays until the new one is complete"
+        );
         folder.finish().unwrap();
         assert!(out.join("report.json").exists());
-        assert!(!out.join("stale.json").exists(), "a stale file survived --overwrite");
+        assert!(
+            !out.join("stale.json").exists(),
+            "a stale file survived --overwrite"
+        );
 
         let folder = RunFolder::create(&out, true, &[]).unwrap();
         fs::write(folder.path().join("trace.csv"), "a,b\n").unwrap();
         folder.fail("the tracker lost the tip").unwrap();
-        assert!(fs::read_to_string(out.join(FAILED_FILE)).unwrap().contains("lost the tip"));
+        assert!(fs::read_to_string(out.join(FAILED_FILE))
+            .unwrap()
+            .contains("lost the tip"));
         assert!(out.join("trace.csv").exists(), "what was measured is kept");
         let leftovers: Vec<_> = fs::read_dir(dir.path()).unwrap().collect();
         assert_eq!(leftovers.len(), 1, "work folders left behind: {leftovers:?}");

@@ -23,13 +23,11 @@ pub fn cancel_on_interrupt() -> CancelToken {
     if let Ok(mut signals) = Signals::new([SIGINT]) {
         // Without the handler Ctrl-C ends the process at once, which is worse but not unsafe
         // for the simulator; on a real rig the manipulator keeps its last command.
-        let _ = std::thread::Builder::new()
-            .name("ctrl-c".into())
-            .spawn(move || {
-                if signals.forever().next().is_some() {
-                    tripped.cancel("Ctrl-C at the terminal");
-                }
-            });
+        let _ = std::thread::Builder::new().name("ctrl-c".into()).spawn(move || {
+            if signals.forever().next().is_some() {
+                tripped.cancel("Ctrl-C at the terminal");
+            }
+        });
     }
     token
 }

@@ -39,7 +39,8 @@ struct TruthRow {
 
 /// Reads `truth.csv`: the true tip per frame, in order.
 fn read_truth_csv(path: &Path) -> Result<Vec<Point2<Px>>> {
-    let mut reader = csv::Reader::from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut reader =
+        csv::Reader::from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
     reader
         .deserialize::<TruthRow>()
         .enumerate()
@@ -102,7 +103,8 @@ pub fn run(args: &TrackArgs) -> Result<()> {
                 rig = rig.with_evaluator(Box::new(RecordedTruth::new(source, tips)));
             }
             let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
-            let (report, summary) = track_on(&mut rig, &config, template.as_ref(), folder.path())?;
+            let (report, summary) =
+                track_on(&mut rig, &config, template.as_ref(), folder.path(), args.record)?;
             (report, folder, summary)
         }
         (None, Some(scene)) => {
@@ -119,11 +121,12 @@ pub fn run(args: &TrackArgs) -> Result<()> {
                 config: args.config.clone(),
             };
             let (s, sim_config) = load_config(&scene_args)?;
-            let view_um =
-                sim_config.um_per_px() * f64::from(sim_config.camera.width_px.min(sim_config.camera.height_px));
-            let size_um = positive("--size-um", args.size_um)?.unwrap_or(DEFAULT_MOTION_SHARE_OF_VIEW * view_um);
-            let speed =
-                positive("--speed-um-per-s", args.speed_um_per_s)?.unwrap_or(size_um / DEFAULT_SECONDS_PER_SIZE);
+            let view_um = sim_config.um_per_px()
+                * f64::from(sim_config.camera.width_px.min(sim_config.camera.height_px));
+            let size_um =
+                positive("--size-um", args.size_um)?.unwrap_or(DEFAULT_MOTION_SHARE_OF_VIEW * view_um);
+            let speed = positive("--speed-um-per-s", args.speed_um_per_s)?
+                .unwrap_or(size_um / DEFAULT_SECONDS_PER_SIZE);
             if args.count == 0 {
                 bail!("--count must be at least 1");
             }
@@ -138,7 +141,8 @@ pub fn run(args: &TrackArgs) -> Result<()> {
             config.validate(template.is_some()).map_err(flag_error)?;
             let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
             let (mut rig, _sim) = sim_rig(sim_config, args.seed, s.name(), Vec::new())?;
-            let (report, summary) = track_on(&mut rig, &config, template.as_ref(), folder.path())?;
+            let (report, summary) =
+                track_on(&mut rig, &config, template.as_ref(), folder.path(), args.record)?;
             (report, folder, summary)
         }
         (None, None) => bail!("give --frames DIR (a recorded sequence) or --sim SCENE"),
@@ -149,8 +153,11 @@ pub fn run(args: &TrackArgs) -> Result<()> {
     if let Some(m) = &report.measured {
         write_json(out, "metrics.json", &report)?;
         let svg = out.join("success.svg");
-        fs::write(&svg, success_svg(m, "tip tracking: success rate against tolerance"))
-            .with_context(|| format!("cannot write {}", svg.display()))?;
+        fs::write(
+            &svg,
+            success_svg(m, "tip tracking: success rate against tolerance"),
+        )
+        .with_context(|| format!("cannot write {}", svg.display()))?;
     }
     let failure = failure_reason(&report.ending, &summary);
     let path = conclude(folder, failure)?;
@@ -181,8 +188,17 @@ fn track_on<C: mm_rig::Camera, M: mm_rig::Manipulator, F: mm_rig::Focus>(
     config: &TrackConfig,
     template: Option<&Frame>,
     folder: &Path,
+    record: bool,
 ) -> Result<(TrackReport, mm_workflow::observer::ObserverSummary)> {
-    let observers: Observers = observers::standard(folder)?;
+    let observers: Observers = observers::standard(folder, record)?;
+    if let (true, Some(t)) = (record, template) {
+        crate::output::write_png(
+            t,
+            &folder
+                .join(crate::record::RECORD_DIR)
+                .join(crate::record::TEMPLATE_FILE),
+        )?;
+    }
     let mut run = Run::start(rig, Workflow::Track, observers, cancel_on_interrupt());
     let report = run_track(&mut run, config, template).map_err(flag_error)?;
     Ok((report, run.close()))

@@ -46,8 +46,8 @@ pub mod units;
 
 pub use clock::{utc_now_iso8601, Clock, RealClock, SimClock, Timestamp};
 pub use error::CoreError;
-pub use geometry::{distance_to_polygon, distance_to_polyline, distance_to_segment};
 pub use frame::{Frame, FrameInfo, ImageView, ImageViewMut, PixelFormat, PixelSize, Pixels};
+pub use geometry::{distance_to_polygon, distance_to_polyline, distance_to_segment};
 pub use labels::{LabelImage, LabelStats};
 pub use transform::{Affine2, Affine3, Rigid2, Rigid3, Similarity2, Similarity3};
 pub use units::{Point2, Point3, Px, Space, Um, Vector2, Vector3};

@@ -120,9 +120,7 @@ impl<M: Manipulator> Guarded<M> {
                     self.configured.workspace.max
                 ),
             })?;
-        let speed = tighter
-            .max_speed_um_per_s
-            .min(self.configured.max_speed_um_per_s);
+        let speed = tighter.max_speed_um_per_s.min(self.configured.max_speed_um_per_s);
         if !(speed.is_finite() && speed > 0.0) {
             return Err(GuardError::Refused {
                 reason: format!("max_speed_um_per_s must be a positive number, got {speed}"),

@@ -5,8 +5,8 @@
 //! command, if any. Paths are laid out in the robot frame around the start position, so in the
 //! image they appear rotated and scaled by the (unknown) mounting, as on a real rig.
 
-use mm_core::{Point3, Um};
 use crate::manipulator::{Command, ManipulatorStatus};
+use mm_core::{Point3, Um};
 
 /// The kinds of motion.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

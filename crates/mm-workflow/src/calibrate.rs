@@ -244,7 +244,9 @@ fn methods(seed: u64) -> Vec<Method> {
 }
 
 /// The field of view in µm, from the nominal pixel size and the camera's format.
-pub fn field_of_view<C: Camera, M: Manipulator, F: Focus>(run: &Run<'_, C, M, F>) -> Result<(FieldOfView, f64), Abort> {
+pub fn field_of_view<C: Camera, M: Manipulator, F: Focus>(
+    run: &Run<'_, C, M, F>,
+) -> Result<(FieldOfView, f64), Abort> {
     let Some(um_per_px) = run.rig().info().um_per_px else {
         return Err(Abort::failed(
             "the rig's pixel size is unknown (give the objective's µm per pixel in the rig file)",
@@ -353,10 +355,12 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
     ];
     let mut validation_targets = Vec::new();
     for (name, spec) in validations {
-        let targets = generate(&spec).map_err(|e| Abort::failed(format!("validation trajectory {name}: {e}")))?;
+        let targets =
+            generate(&spec).map_err(|e| Abort::failed(format!("validation trajectory {name}: {e}")))?;
         validation_targets.push((name, targets.targets));
     }
-    let total = (trajectory.targets.len() + validation_targets.iter().map(|v| v.1.len()).sum::<usize>()) as u64;
+    let total =
+        (trajectory.targets.len() + validation_targets.iter().map(|v| v.1.len()).sum::<usize>()) as u64;
     run.set_phase(Phase::Calibrate);
     run.progress(0, total, ProgressUnit::Points);
     let calibration_visit = visit_with_progress(run, &trajectory.targets, config, 0, total)?;

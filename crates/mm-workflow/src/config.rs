@@ -31,7 +31,10 @@ pub fn positive(parameter: &str, value: f64) -> Result<f64, ConfigError> {
     if value.is_finite() && value > 0.0 {
         Ok(value)
     } else {
-        Err(ConfigError::new(parameter, format!("must be a positive number, not {value}")))
+        Err(ConfigError::new(
+            parameter,
+            format!("must be a positive number, not {value}"),
+        ))
     }
 }
 
@@ -52,7 +55,10 @@ pub fn finite(parameter: &str, value: f64) -> Result<f64, ConfigError> {
     if value.is_finite() {
         Ok(value)
     } else {
-        Err(ConfigError::new(parameter, format!("must be a number, not {value}")))
+        Err(ConfigError::new(
+            parameter,
+            format!("must be a number, not {value}"),
+        ))
     }
 }
 

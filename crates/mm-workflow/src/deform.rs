@@ -66,7 +66,8 @@ impl DeformConfig {
         if self.overlay_every == 0 {
             return Err(ConfigError::new("overlay_every", "must be at least 1"));
         }
-        let mut tracker = TrackerConfig::for_optics(um_per_px, self.pipette_outer_diameter_um, RADIUS_RANGE_UM);
+        let mut tracker =
+            TrackerConfig::for_optics(um_per_px, self.pipette_outer_diameter_um, RADIUS_RANGE_UM);
         if self.dimple_fit == DimpleFit::Quadratic {
             tracker.dimple.model = DimpleModel::Quadratic;
             tracker.dimple.fit_length_px = QUADRATIC_FIT_LENGTH_PX;
@@ -127,7 +128,10 @@ pub fn run_deform<C: Camera, M: Manipulator, F: Focus>(
     displacements_um: &[f64],
 ) -> Result<DeformRun, ConfigError> {
     let Some(um_per_px) = run.rig().info().um_per_px else {
-        return Err(ConfigError::new("um_per_px", "the deformation tracker needs the pixel size"));
+        return Err(ConfigError::new(
+            "um_per_px",
+            "the deformation tracker needs the pixel size",
+        ));
     };
     let tracker_config = config.tracker(um_per_px)?;
     let mut out = DeformRun {
@@ -136,7 +140,15 @@ pub fn run_deform<C: Camera, M: Manipulator, F: Focus>(
         overlays: Vec::new(),
         ending: Ending::Completed,
     };
-    let result = body(run, config, tracker_config, um_per_px, embryo, displacements_um, &mut out);
+    let result = body(
+        run,
+        config,
+        tracker_config,
+        um_per_px,
+        embryo,
+        displacements_um,
+        &mut out,
+    );
     out.ending = run.finish(result);
     Ok(out)
 }
@@ -167,7 +179,8 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
         let (true_alpha, contour_error_px) = match &truth {
             Some(t) => (
                 t.alpha_deg,
-                (!result.contour_px.is_empty()).then(|| mean_distance_to_polygon(&result.contour_px, &t.contour_px)),
+                (!result.contour_px.is_empty())
+                    .then(|| mean_distance_to_polygon(&result.contour_px, &t.contour_px)),
             ),
             None => (None, None),
         };

@@ -158,6 +158,8 @@ pub struct FrameMeta {
     pub index: u64,
     /// Exposure start, s on the rig's clock.
     pub time_s: f64,
+    /// Exposure start, ns on the rig's clock (exact, for replays).
+    pub timestamp_ns: u64,
     /// Width, px.
     pub width: u32,
     /// Height, px.
@@ -425,6 +427,17 @@ pub enum Event {
     Tip(TipEstimate),
     /// A command went to the manipulator.
     Command(CommandSent),
+    /// The manipulator's status was read.
+    Status {
+        /// The last frame grabbed before it.
+        after_frame: Option<u64>,
+        /// Position, µm.
+        position_um: Point3<Um>,
+        /// Moving.
+        moving: bool,
+        /// A latched fault.
+        fault: Option<RigErrorKind>,
+    },
     /// The focus drive was moved.
     FocusMoved {
         /// The last frame grabbed before it.

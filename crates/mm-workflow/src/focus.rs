@@ -10,8 +10,8 @@
 //! take at the configured speed, and (ground truth) the start and final distance from focus.
 
 use mm_control::{
-    choose_plane, BracketFitParams, BracketFitSearch, CurveShape, DftsLoop, DftsParams, DftsSearch, FocusOutcome,
-    FocusSearch, FocusStep, ToolOptics,
+    choose_plane, BracketFitParams, BracketFitSearch, CurveShape, DftsLoop, DftsParams, DftsSearch,
+    FocusOutcome, FocusSearch, FocusStep, ToolOptics,
 };
 use mm_core::{Frame, ImageView, Point2, Point3, Px, Vector2, Vector3};
 use mm_rig::{Camera, Focus, Manipulator};
@@ -243,7 +243,9 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
 ) -> Result<(), Abort> {
     let info = run.rig().info().clone();
     let (Some(um_per_px), Some(dof_um)) = (info.um_per_px, info.depth_of_field_um) else {
-        return Err(Abort::failed("self-focus needs the rig's pixel size and depth of field"));
+        return Err(Abort::failed(
+            "self-focus needs the rig's pixel size and depth of field",
+        ));
     };
     let tool = config.tool.unwrap_or(info.tool);
     let format = run.rig().camera().format();
@@ -405,7 +407,9 @@ pub fn choose_stack_plane(
     };
     let mut geometric = GeometricDetector::new(tool.geometric_params())?;
     let Some(d) = geometric.detect(first)? else {
-        return Err(Abort::lost_tip("the geometric detector found no tip in the first plane"));
+        return Err(Abort::lost_tip(
+            "the geometric detector found no tip in the first plane",
+        ));
     };
     let side = roi_side_px;
     if side < 8 || side > first.width().min(first.height()) {

@@ -58,6 +58,7 @@ pub mod hooks;
 pub mod metrics;
 pub mod moves;
 pub mod observer;
+pub mod replay;
 pub mod rig;
 pub mod run;
 pub mod servo;

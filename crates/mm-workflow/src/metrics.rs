@@ -105,21 +105,39 @@ pub fn accuracy(estimates: &[Option<Point2<Px>>], truth: &[Point2<Px>], um_per_p
 
 #[cfg(test)]
 mod tests {
-    #![allow(clippy::unwrap_used)]
     use super::*;
+    use mm_core::{Point2, Px};
 
     #[test]
-    fn lost_frames_count_as_failures_and_orthogonal_error_ignores_the_along_track_lag() {
-        let truth: Vec<Point2<Px>> = (0..10).map(|i| Point2::new(f64::from(i), 0.0)).collect();
-        // Lagging one sample along the line, 0.5 px across it; one frame lost.
-        let mut estimates: Vec<Option<Point2<Px>>> = (0..10).map(|i| Some(Point2::new(f64::from(i) - 1.0, 0.5))).collect();
-        estimates[3] = None;
-        let m = accuracy(&estimates, &truth, 2.0);
-        assert_eq!((m.frames, m.frames_with_estimate), (10, 9));
-        assert!((m.mean_error_px - 1.25f64.sqrt()).abs() < 1e-12);
-        // The first estimate lies before the polyline's start: its distance is to the end point.
-        assert!(m.mean_orthogonal_px < 0.6, "{}", m.mean_orthogonal_px);
-        assert_eq!(m.success_within(2.0), Some(0.9));
-        assert!((m.mean_error_um - 2.0 * m.mean_error_px).abs() < 1e-12);
+    fn errors_and_orthogonal_distances_on_a_straight_path() {
+        let truth: Vec<Point2<Px>> = (0..11).map(|i| Point2::new(i as f64, 0.0)).collect();
+        // Every estimate is 1 px ahead along the path and 2 px off it.
+        let est: Vec<Option<Point2<Px>>> = truth.iter().map(|t| Some(Point2::new(t.x + 1.0, 2.0))).collect();
+        let m = accuracy(&est, &truth, 0.5);
+        assert!((m.mean_error_px - 5f64.sqrt()).abs() < 1e-12);
+        // The last estimate runs past the path's end: its distance is to the end point.
+        let expected = (10.0 * 2.0 + 5f64.sqrt()) / 11.0;
+        assert!(
+            (m.mean_orthogonal_px - expected).abs() < 1e-12,
+            "{}",
+            m.mean_orthogonal_px
+        );
+        assert!((m.mean_error_um - 0.5 * 5f64.sqrt()).abs() < 1e-12);
+        assert_eq!(m.success[1].success_rate, 0.0); // 2 px
+        assert_eq!(m.success[2].success_rate, 1.0); // 3 px
+    }
+
+    #[test]
+    fn lost_frames_count_as_failures() {
+        let truth = vec![Point2::<Px>::new(0.0, 0.0); 4];
+        let est = vec![
+            Some(Point2::new(0.0, 0.0)),
+            None,
+            None,
+            Some(Point2::new(0.5, 0.0)),
+        ];
+        let m = accuracy(&est, &truth, 1.0);
+        assert_eq!(m.frames_with_estimate, 2);
+        assert_eq!(m.success[0].success_rate, 0.5);
     }
 }

@@ -57,23 +57,31 @@ impl Visit {
 }
 
 impl<C: Camera, M: Manipulator, F: Focus> Run<'_, C, M, F> {
+    /// Fails when the manipulator has latched a fault: a new command must not go to a device
+    /// that has stopped on its own (a limit switch latches until the next move).
+    pub fn check_fault(&mut self) -> Result<mm_rig::ManipulatorStatus, Abort> {
+        let status = self.status()?;
+        match status.fault {
+            Some(fault) => Err(Abort {
+                cause: AbortCause::DeviceFault {
+                    device: DeviceRole::Manipulator,
+                    fault,
+                },
+                message: format!("the manipulator reported a fault ({fault:?})"),
+            }),
+            None => Ok(status),
+        }
+    }
+
     /// Moves to `target` at [`Run::speed_um_per_s`] and follows the tip until the move has
-    /// ended; a fault or a move that does not end stops the run.
+    /// ended; a fault (before or during the move) or a move that does not end stops the run.
     pub fn move_to(&mut self, target: Point3<Um>) -> Result<(), Abort> {
         let speed = self.speed_um_per_s;
+        self.check_fault()?;
         self.move_at(target, speed)?;
         for _ in 0..MAX_MOVE_FRAMES {
             self.step()?;
-            let status = self.status()?;
-            if let Some(fault) = status.fault {
-                return Err(Abort {
-                    cause: AbortCause::DeviceFault {
-                        device: DeviceRole::Manipulator,
-                        fault,
-                    },
-                    message: format!("the manipulator reported a fault ({fault:?})"),
-                });
-            }
+            let status = self.check_fault()?;
             if !status.moving {
                 return Ok(());
             }
@@ -104,7 +112,9 @@ impl<C: Camera, M: Manipulator, F: Focus> Run<'_, C, M, F> {
                 return self.grab();
             }
         }
-        Err(Abort::failed(format!("a move did not finish in {max_frames} frames")))
+        Err(Abort::failed(format!(
+            "a move did not finish in {max_frames} frames"
+        )))
     }
 
     /// Moves the tool around a small square about `centre` until the detector has found the
@@ -133,7 +143,12 @@ impl<C: Camera, M: Manipulator, F: Focus> Run<'_, C, M, F> {
 
     /// Visits each target, lets it settle and measures the tip; points where the tracker lost
     /// the tip are counted and left out.
-    pub fn visit(&mut self, targets: &[Point3<Um>], settle_frames: u32, average_frames: u32) -> Result<Visit, Abort> {
+    pub fn visit(
+        &mut self,
+        targets: &[Point3<Um>],
+        settle_frames: u32,
+        average_frames: u32,
+    ) -> Result<Visit, Abort> {
         let mut visit = Visit::default();
         for &target in targets {
             // Always arrive from the same side, so the backlash is taken up the same way at

@@ -170,7 +170,10 @@ pub struct Observers {
 impl std::fmt::Debug for Observers {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Observers")
-            .field("observers", &self.handles.iter().map(|h| &h.name).collect::<Vec<_>>())
+            .field(
+                "observers",
+                &self.handles.iter().map(|h| &h.name).collect::<Vec<_>>(),
+            )
             .field("blocking", &self.blocking)
             .finish()
     }
@@ -470,7 +473,10 @@ mod tests {
         }
     }
 
-    fn counting(interest: FrameInterest, delivery: Delivery) -> (Counting, Arc<AtomicU64>, Arc<Mutex<Vec<u64>>>) {
+    fn counting(
+        interest: FrameInterest,
+        delivery: Delivery,
+    ) -> (Counting, Arc<AtomicU64>, Arc<Mutex<Vec<u64>>>) {
         let events = Arc::new(AtomicU64::new(0));
         let frames = Arc::new(Mutex::new(Vec::new()));
         let observer = Counting {
@@ -502,11 +508,16 @@ mod tests {
             let clock = mm_core::RealClock::new();
             let start = mm_core::Clock::now(&clock);
             for i in 0..(EVENT_QUEUE as u64 * 3) {
-                hub.emit(&Event::Phase { phase: Phase::Cutting });
+                hub.emit(&Event::Phase {
+                    phase: Phase::Cutting,
+                });
                 hub.frame(&frame(i));
             }
             let took = mm_core::Clock::now(&clock).saturating_since(start);
-            assert!(took < Duration::from_secs(5), "the run waited {took:?} for an observer");
+            assert!(
+                took < Duration::from_secs(5),
+                "the run waited {took:?} for an observer"
+            );
             match delivery {
                 Delivery::BestEffort => assert!(hub.failure().is_none()),
                 Delivery::Lossless => assert!(
@@ -554,7 +565,10 @@ mod tests {
         hub.finish();
         assert_eq!(*every_frames.lock().unwrap(), (0..500).collect::<Vec<_>>());
         let seen = newest_frames.lock().unwrap().clone();
-        assert!(!seen.is_empty() && seen.windows(2).all(|w| w[0] < w[1]), "{seen:?}");
+        assert!(
+            !seen.is_empty() && seen.windows(2).all(|w| w[0] < w[1]),
+            "{seen:?}"
+        );
         assert_eq!(*seen.last().unwrap(), 499, "the newest frame is delivered last");
     }
 }

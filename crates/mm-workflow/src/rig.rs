@@ -156,7 +156,9 @@ impl<C: Camera, M: Manipulator, F: Focus> Rig<C, M, F> {
             inner: manipulator,
             log: log.clone(),
         };
-        let arm = Guarded::new(logged, limits).map_err(|e| LimitsError { reason: e.to_string() })?;
+        let arm = Guarded::new(logged, limits).map_err(|e| LimitsError {
+            reason: e.to_string(),
+        })?;
         Ok(Self {
             camera,
             arm,

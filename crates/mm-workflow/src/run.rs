@@ -197,7 +197,8 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
             observers,
             cancel,
             workflow,
-            frame: Frame::new(1, 1, PixelFormat::Gray8).unwrap_or_else(|_| unreachable!("a 1x1 frame is valid")),
+            frame: Frame::new(1, 1, PixelFormat::Gray8)
+                .unwrap_or_else(|_| unreachable!("a 1x1 frame is valid")),
             follower: None,
             phase: Phase::Setup,
             phase_frames: [0; Phase::ALL.len()],
@@ -298,7 +299,13 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
     }
 
     /// Uses a calibration from now on: tip events carry robot µm, observers get the map.
-    pub fn set_calibration(&mut self, robot_from_image: Affine2<Um, Px>, method: String, residual_mean_um: f64, points: usize) {
+    pub fn set_calibration(
+        &mut self,
+        robot_from_image: Affine2<Um, Px>,
+        method: String,
+        residual_mean_um: f64,
+        points: usize,
+    ) {
         self.robot_from_image = Some(robot_from_image);
         let (m, t) = (robot_from_image.matrix, robot_from_image.translation);
         self.emit(Event::Calibrated {
@@ -333,7 +340,7 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
             return Err(Abort {
                 cause: AbortCause::Observer {
                     observer: f.observer.clone(),
-                    },
+                },
                 message: format!("observer {} failed: {}", f.observer, f.message),
             });
         }
@@ -360,6 +367,7 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
             self.observers.emit(&Event::Frame(FrameMeta {
                 index: info.index,
                 time_s: info.timestamp.as_secs_f64(),
+                timestamp_ns: info.timestamp.nanos,
                 width: self.frame.width(),
                 height: self.frame.height(),
             }));
@@ -403,7 +411,9 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
     pub fn follow_latest(&mut self) -> Result<FollowStep, Abort> {
         let frame = &self.frame;
         let Some(follower) = self.follower.as_mut() else {
-            return Err(Abort::failed("the workflow follows the tip before starting a follower"));
+            return Err(Abort::failed(
+                "the workflow follows the tip before starting a follower",
+            ));
         };
         let step = follower.observe(frame)?;
         let index = frame.info.index;
@@ -442,10 +452,7 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
     /// Restarts the tracker at `at` (another sensor says the tip is there); false when it
     /// could not (the running tracker is kept).
     pub fn restart_tracker_at(&mut self, at: Point2<Px>, time: Timestamp) -> bool {
-        let accepted = self
-            .follower
-            .as_mut()
-            .is_some_and(|f| f.restart_at(at, time));
+        let accepted = self.follower.as_mut().is_some_and(|f| f.restart_at(at, time));
         self.follower_action(FollowerAction::RestartAt {
             at,
             time_s: time.as_secs_f64(),
@@ -493,7 +500,11 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
 
     fn tell_command(&mut self, requested: Command, accepted: bool) {
         let sent = {
-            let mut log = self.rig.log.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+            let mut log = self
+                .rig
+                .log
+                .lock()
+                .unwrap_or_else(|poisoned| poisoned.into_inner());
             let last = log.last().map(|c| c.command);
             log.clear();
             last
@@ -527,10 +538,21 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
 
     /// The manipulator's status.
     pub fn status(&mut self) -> Result<ManipulatorStatus, Abort> {
-        self.rig
+        let status = self
+            .rig
             .arm
             .status()
-            .map_err(|e| Abort::device(DeviceRole::Manipulator, &e))
+            .map_err(|e| Abort::device(DeviceRole::Manipulator, &e))?;
+        if !self.observers.is_empty() {
+            let after_frame = (self.frames > 0).then_some(self.frame.info.index);
+            self.observers.emit(&Event::Status {
+                after_frame,
+                position_um: status.position,
+                moving: status.moving,
+                fault: status.fault,
+            });
+        }
+        Ok(status)
     }
 
     /// The limits every command is clamped to.
@@ -555,7 +577,9 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
     /// The focal plane's height, µm in the focus drive's scale.
     pub fn focus_z(&mut self) -> Result<f64, Abort> {
         let Some(focus) = self.rig.focus.as_mut() else {
-            return Err(Abort::failed("this workflow needs a focus drive and the rig has none"));
+            return Err(Abort::failed(
+                "this workflow needs a focus drive and the rig has none",
+            ));
         };
         focus.z_um().map_err(|e| Abort::device(DeviceRole::Focus, &e))
     }
@@ -563,7 +587,9 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
     /// Moves the focal plane.
     pub fn move_focus_to(&mut self, z_um: f64) -> Result<(), Abort> {
         let Some(focus) = self.rig.focus.as_mut() else {
-            return Err(Abort::failed("this workflow needs a focus drive and the rig has none"));
+            return Err(Abort::failed(
+                "this workflow needs a focus drive and the rig has none",
+            ));
         };
         focus
             .move_z_to(z_um)
@@ -591,7 +617,11 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
     /// As [`Run::finish`], calling `each_frame` for every frame grabbed during the safe exit
     /// with what the follower made of it (when there is one) and `true` while lifting, e.g.
     /// for a trace row.
-    pub fn finish_with(&mut self, result: Result<(), Abort>, each_frame: &mut ExitFrame<'_, 'r, C, M, F>) -> Ending {
+    pub fn finish_with(
+        &mut self,
+        result: Result<(), Abort>,
+        each_frame: &mut ExitFrame<'_, 'r, C, M, F>,
+    ) -> Ending {
         let ending = match result {
             Ok(()) => Ending::Completed,
             Err(abort) => {
@@ -644,7 +674,12 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
         }
     }
 
-    fn wait_until_still(&mut self, frames: u32, each_frame: &mut ExitFrame<'_, 'r, C, M, F>, lifting: bool) -> Result<(), String> {
+    fn wait_until_still(
+        &mut self,
+        frames: u32,
+        each_frame: &mut ExitFrame<'_, 'r, C, M, F>,
+        lifting: bool,
+    ) -> Result<(), String> {
         for _ in 0..frames {
             self.exit_frame(each_frame, lifting);
             match self.rig.arm.status() {
@@ -690,9 +725,9 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
         };
         report.lift_from_um = Some(from);
         let plan = self.safe;
-        let z = plan
-            .clear_z_um
-            .map_or(from.z + plan.min_lift_um, |clear| clear.max(from.z + plan.min_lift_um));
+        let z = plan.clear_z_um.map_or(from.z + plan.min_lift_um, |clear| {
+            clear.max(from.z + plan.min_lift_um)
+        });
         let target = Point3::new(from.x, from.y, z);
         let lift = Command::MoveTo {
             target,

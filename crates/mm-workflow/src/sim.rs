@@ -114,7 +114,11 @@ struct SimDisturbance {
 
 impl Disturbance for SimDisturbance {
     fn before_frame(&mut self, phase: Phase, frames_in_phase: u64) {
-        for s in self.schedule.iter().filter(|s| s.phase == phase && s.frame == frames_in_phase) {
+        for s in self
+            .schedule
+            .iter()
+            .filter(|s| s.phase == phase && s.frame == frames_in_phase)
+        {
             match s.action {
                 SimAction::Fault(kind) => self.truth.inject_manipulator_fault(kind),
                 SimAction::Defocus(dz) => {

@@ -214,9 +214,9 @@ impl SegmentId {
         if name.is_empty() || !name.bytes().all(|b| b.is_ascii_uppercase()) {
             return None;
         }
-        let n = name
-            .bytes()
-            .try_fold(0usize, |n, b| n.checked_mul(26)?.checked_add(usize::from(b - b'A') + 1))?;
+        let n = name.bytes().try_fold(0usize, |n, b| {
+            n.checked_mul(26)?.checked_add(usize::from(b - b'A') + 1)
+        })?;
         Some(Self(n - 1))
     }
 }
@@ -230,7 +230,8 @@ impl Serialize for SegmentId {
 impl<'de> Deserialize<'de> for SegmentId {
     fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
         let name = String::deserialize(deserializer)?;
-        SegmentId::from_name(&name).ok_or_else(|| serde::de::Error::custom(format!("{name:?} is not a segment name")))
+        SegmentId::from_name(&name)
+            .ok_or_else(|| serde::de::Error::custom(format!("{name:?} is not a segment name")))
     }
 }
 
@@ -240,7 +241,14 @@ mod tests {
 
     #[test]
     fn segment_names_round_trip() {
-        for (i, name) in [(0, "A"), (25, "Z"), (26, "AA"), (27, "AB"), (701, "ZZ"), (702, "AAA")] {
+        for (i, name) in [
+            (0, "A"),
+            (25, "Z"),
+            (26, "AA"),
+            (27, "AB"),
+            (701, "ZZ"),
+            (702, "AAA"),
+        ] {
             assert_eq!(SegmentId(i).name(), name);
             assert_eq!(SegmentId::from_name(name), Some(SegmentId(i)));
         }

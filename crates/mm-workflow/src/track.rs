@@ -212,7 +212,10 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
                 report.frames_seeking += 1;
                 if report.found_at_frame.is_none() && run.follower().is_some_and(|f| f.is_tracking()) {
                     report.found_at_frame = Some(frame);
-                    run.info(format!("frame {frame}: {} found the tip, tracking", report.detector));
+                    run.info(format!(
+                        "frame {frame}: {} found the tip, tracking",
+                        report.detector
+                    ));
                 }
             }
             FollowStep::Tracked(u) => {

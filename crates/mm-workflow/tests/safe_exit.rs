@@ -89,11 +89,22 @@ fn assert_stop_then_lift(events: &[Event], limits: MotionLimits, label: &str) {
     let all = commands(events);
     let exit = events
         .iter()
-        .position(|e| matches!(e, Event::Phase { phase: Phase::SafeExit }))
+        .position(|e| {
+            matches!(
+                e,
+                Event::Phase {
+                    phase: Phase::SafeExit
+                }
+            )
+        })
         .unwrap_or_else(|| panic!("{label}: no safe exit"));
     let after: Vec<_> = commands(&events[exit..]);
     assert!(after.len() >= 2, "{label}: commands after the exit: {after:?}");
-    assert_eq!(after[0].0, Command::Stop, "{label}: the first command of the exit");
+    assert_eq!(
+        after[0].0,
+        Command::Stop,
+        "{label}: the first command of the exit"
+    );
     assert!(after[0].2, "{label}: the Stop was refused");
     let Some(Command::MoveTo { target, .. }) = after[1].1 else {
         panic!("{label}: the second command is not a move: {:?}", after[1]);
@@ -138,7 +149,10 @@ fn assert_cause(ending: &Ending, kind: Kind, phase: Phase, label: &str) {
     else {
         panic!("{label}: completed")
     };
-    assert_eq!(*stopped_in, phase, "{label}: stopped in the wrong phase ({reason})");
+    assert_eq!(
+        *stopped_in, phase,
+        "{label}: stopped in the wrong phase ({reason})"
+    );
     match kind {
         Kind::DeviceFault => assert_eq!(
             *cause,
@@ -166,10 +180,7 @@ fn assert_cause(ending: &Ending, kind: Kind, phase: Phase, label: &str) {
 }
 
 /// Observers and the cancel token for `kind` in `phase`, and the rig's disturbance.
-fn set_up(
-    kind: Kind,
-    phase: Phase,
-) -> (Observers, Collect, CancelToken, Vec<Scheduled>, Option<CancelAt>) {
+fn set_up(kind: Kind, phase: Phase) -> (Observers, Collect, CancelToken, Vec<Scheduled>, Option<CancelAt>) {
     let collect = Collect::default();
     let mut observers = Observers::default();
     observers.add(Box::new(collect.clone())).unwrap();
@@ -316,7 +327,10 @@ fn dfts_in(kind: Kind) {
     let Ending::Stopped { safe_exit, .. } = &report.ending else {
         unreachable!()
     };
-    let (from, to) = (safe_exit.lift_from_um.unwrap(), safe_exit.final_position_um.unwrap());
+    let (from, to) = (
+        safe_exit.lift_from_um.unwrap(),
+        safe_exit.final_position_um.unwrap(),
+    );
     assert!(
         to.z - from.z >= dfts.lift_um - 1.0,
         "{label}: lifted {} µm of {}",

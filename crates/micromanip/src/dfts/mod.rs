@@ -45,7 +45,11 @@ pub fn run(args: &DftsArgs) -> Result<()> {
         );
     }
     let path = path_file::read(&args.path)?;
-    let schedule = schedule(args.sim_fault.as_deref(), args.sim_defocus_um.as_deref(), Phase::Servo)?;
+    let schedule = schedule(
+        args.sim_fault.as_deref(),
+        args.sim_defocus_um.as_deref(),
+        Phase::Servo,
+    )?;
     let scene_args = SceneArgs {
         scene: args.sim.clone(),
         seed: args.seed,
@@ -60,13 +64,18 @@ pub fn run(args: &DftsArgs) -> Result<()> {
     }
     sim_config.manipulator.start_focus_offset_um = args.start_offset_um;
     let (width, height) = (sim_config.camera.width_px, sim_config.camera.height_px);
-    path.check_fits_view(width, height, template_margin_px(), PixelScale::new(sim_config.um_per_px())?)
-        .map_err(flag_error)?;
+    path.check_fits_view(
+        width,
+        height,
+        template_margin_px(),
+        PixelScale::new(sim_config.um_per_px())?,
+    )
+    .map_err(flag_error)?;
     let mut inputs: Vec<&Path> = vec![args.path.as_path()];
     inputs.extend(args.config.iter().map(|p| p.as_path()));
     let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
     let (mut rig, _sim) = sim_rig(sim_config, args.seed, scene.name(), schedule)?;
-    let observers = observers::standard(folder.path())?;
+    let observers = observers::standard(folder.path(), args.record)?;
     let mut run = Run::start(&mut rig, Workflow::Dfts, observers, cancel_on_interrupt());
     let report = run_dfts(&mut run, &config, &path).map_err(flag_error)?;
     let summary = run.close();

@@ -36,7 +36,8 @@ pub fn read(path: &Path) -> Result<DftsPath> {
             path.display()
         );
     }
-    let text = fs::read_to_string(path).with_context(|| format!("cannot read path file {}", path.display()))?;
+    let text =
+        fs::read_to_string(path).with_context(|| format!("cannot read path file {}", path.display()))?;
     let (element, vertices) = if extension == "csv" {
         (
             "CSV".to_owned(),
@@ -58,7 +59,9 @@ fn parse_csv(text: &str) -> Result<Vertices, String> {
         .from_reader(text.as_bytes());
     let header = reader.headers().map_err(|e| e.to_string())?.clone();
     if header.is_empty() || header.iter().all(str::is_empty) {
-        return Err("the path file is empty (expected a header x_px,y_px or x_um,y_um and one row per vertex)".into());
+        return Err(
+            "the path file is empty (expected a header x_px,y_px or x_um,y_um and one row per vertex)".into(),
+        );
     }
     let line_of = |p: Option<&csv::Position>| p.map_or(0, |p| p.line());
     let names: Vec<String> = header.iter().map(str::to_lowercase).collect();
@@ -162,7 +165,8 @@ fn close(points: &mut Vec<Point2<Px>>) {
 
 /// Parses an SVG path: the one shape element's description and its vertices.
 fn parse_svg(text: &str) -> Result<(String, Vec<Point2<Px>>), String> {
-    let document = roxmltree::Document::parse(text).map_err(|e| format!("not a readable SVG document: {e}"))?;
+    let document =
+        roxmltree::Document::parse(text).map_err(|e| format!("not a readable SVG document: {e}"))?;
     let root = document.root_element();
     if root.tag_name().name() != "svg" {
         return Err(format!(
@@ -182,7 +186,10 @@ fn parse_svg(text: &str) -> Result<(String, Vec<Point2<Px>>), String> {
             return Err(format!(
                 "the SVG has {} shape elements ({}); keep exactly one path to follow",
                 many.len(),
-                many.iter().map(|n| describe(*n, text)).collect::<Vec<_>>().join(", ")
+                many.iter()
+                    .map(|n| describe(*n, text))
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ))
         }
     };
@@ -221,7 +228,10 @@ fn parse_svg(text: &str) -> Result<(String, Vec<Point2<Px>>), String> {
                     "{what}: rounded corners (rx, ry) are not supported; draw the corners as a path"
                 ));
             }
-            let (x, y) = (number(node, "x").map_err(in_element)?, number(node, "y").map_err(in_element)?);
+            let (x, y) = (
+                number(node, "x").map_err(in_element)?,
+                number(node, "y").map_err(in_element)?,
+            );
             let (w, h) = (
                 number(node, "width").map_err(in_element)?,
                 number(node, "height").map_err(in_element)?,
@@ -253,7 +263,9 @@ fn parse_path_data(d: &str) -> Result<Vec<Point2<Px>>, String> {
         current = match segment {
             PathSegment::MoveTo { abs, x, y } => {
                 if !points.is_empty() {
-                    return Err("a second subpath (M): the path must be a single open or closed polyline".into());
+                    return Err(
+                        "a second subpath (M): the path must be a single open or closed polyline".into(),
+                    );
                 }
                 let b = base(abs);
                 (b.0 + x, b.1 + y)
@@ -342,12 +354,16 @@ mod tests {
             xy,
             vec![(5.0, 5.0), (15.0, 5.0), (15.0, -5.0), (13.5, -5.0), (14.0, -5.0)]
         );
-        assert!(parse_path_data("M0 0 C1 1 2 2 3 3").unwrap_err().contains("curve"));
+        assert!(parse_path_data("M0 0 C1 1 2 2 3 3")
+            .unwrap_err()
+            .contains("curve"));
         assert!(parse_path_data("L0 0").is_err(), "must start with M");
         assert!(parse_path_data("M0 0 L1 1 M5 5 L6 6")
             .unwrap_err()
             .contains("subpath"));
-        assert!(parse_path_data("M0 0 L1 1 Z L3 3").unwrap_err().contains("after Z"));
+        assert!(parse_path_data("M0 0 L1 1 Z L3 3")
+            .unwrap_err()
+            .contains("after Z"));
         assert!(parse_path_data("M0 0 L1").is_err());
     }
 
@@ -374,7 +390,10 @@ mod tests {
         let transformed = parse_svg(r#"<svg><g transform="scale(2)"><path d="M0 0 L1 1"/></g></svg>"#);
         assert!(transformed.unwrap_err().contains("transform"));
         let curve = parse_svg(r#"<svg><path id="c" d="M0 0 Q 1 1 2 0"/></svg>"#).unwrap_err();
-        assert!(curve.contains("<path id=\"c\">") && curve.contains("curve"), "{curve}");
+        assert!(
+            curve.contains("<path id=\"c\">") && curve.contains("curve"),
+            "{curve}"
+        );
         assert!(parse_svg("<svg><path d='M0 0 L1 1'").is_err(), "unterminated");
         assert!(parse_svg("<html></html>").unwrap_err().contains("not an SVG"));
     }

@@ -41,7 +41,11 @@ pub fn write(out: &Path, report: &DftsReport) -> Result<Vec<&'static str>> {
             reason,
             safe_exit,
             ..
-        } => format!("Stopped during {}: {reason}. Safe exit: {}.", phase.name(), safe_exit.summary()),
+        } => format!(
+            "Stopped during {}: {reason}. Safe exit: {}.",
+            phase.name(),
+            safe_exit.summary()
+        ),
     };
     let mut html = HtmlReport::new(&format!("micromanip dfts: {}", report.path.source)).paragraph(&summary);
     let mut rows: Vec<Vec<String>> = Vec::new();
@@ -80,7 +84,10 @@ pub fn write(out: &Path, report: &DftsReport) -> Result<Vec<&'static str>> {
     let phase_rows = vec![
         vec![
             "detect: frames".to_owned(),
-            report.detect.as_ref().map_or("–".into(), |d| d.frames.to_string()),
+            report
+                .detect
+                .as_ref()
+                .map_or("–".into(), |d| d.frames.to_string()),
         ],
         vec![
             "focus: moves".to_owned(),

@@ -181,7 +181,10 @@ pub fn run_dfts<C: Camera, M: Manipulator, F: Focus>(
         servo::exit_row(run, &mut report, step, lifting)
     });
     report.ending = ending;
-    report.conclude(run, mm_core::Clock::now(&wall).saturating_since(started).as_secs_f64());
+    report.conclude(
+        run,
+        mm_core::Clock::now(&wall).saturating_since(started).as_secs_f64(),
+    );
     Ok(report)
 }
 
@@ -290,7 +293,12 @@ fn detect<C: Camera, M: Manipulator, F: Focus>(
                 )));
             };
             let truth = run.true_tip().map(|t| t.image_px);
-            ("geometric", d.tip, Some(Vector2::new(-d.axis.x, -d.axis.y)), truth)
+            (
+                "geometric",
+                d.tip,
+                Some(Vector2::new(-d.axis.x, -d.axis.y)),
+                truth,
+            )
         }
     };
     let error_px = truth.map(|t| t.distance(&tip));
@@ -352,8 +360,12 @@ fn focus<C: Camera, M: Manipulator, F: Focus>(
         ),
         FocusStrategy::Bracket => {
             let range = RANGE_DOF * dof_um;
-            let params =
-                BracketFitParams::for_depth_of_field(dof_um, start.z - range, start.z + range, ToolOptics::Opaque)?;
+            let params = BracketFitParams::for_depth_of_field(
+                dof_um,
+                start.z - range,
+                start.z + range,
+                ToolOptics::Opaque,
+            )?;
             (
                 Box::new(BracketFitSearch::new(params, start.z)?),
                 FocusMeasureKind::Tenengrad,
@@ -443,6 +455,8 @@ impl DftsReport {
 }
 
 /// The field of view, for callers that check a path before the run.
-pub fn view_um<C: Camera, M: Manipulator, F: Focus>(run: &Run<'_, C, M, F>) -> Result<mm_calib::FieldOfView, Abort> {
+pub fn view_um<C: Camera, M: Manipulator, F: Focus>(
+    run: &Run<'_, C, M, F>,
+) -> Result<mm_calib::FieldOfView, Abort> {
     Ok(field_of_view(run)?.0)
 }

@@ -199,7 +199,13 @@ impl DftsPath {
 
     /// Checks what can be checked before the tip is found: pixel vertices inside the view, µm
     /// offsets spanning no more than the view.
-    pub fn check_fits_view(&self, width: u32, height: u32, margin_px: f64, scale: PixelScale) -> Result<(), ConfigError> {
+    pub fn check_fits_view(
+        &self,
+        width: u32,
+        height: u32,
+        margin_px: f64,
+        scale: PixelScale,
+    ) -> Result<(), ConfigError> {
         match &self.vertices {
             Vertices::Px(v) => self.check_in_view(v, width, height, margin_px),
             Vertices::UmFromTip(v) => {
@@ -378,7 +384,11 @@ mod tests {
 
     #[test]
     fn the_reference_starts_and_ends_at_rest_and_dwells() {
-        let legs = [(Point2::<Um>::new(0.0, 0.0), Point2::new(100.0, 0.0), Leg::Segment(0))];
+        let legs = [(
+            Point2::<Um>::new(0.0, 0.0),
+            Point2::new(100.0, 0.0),
+            Leg::Segment(0),
+        )];
         let timing = Timing {
             speed_um_per_s: 25.0,
             transit_speed_um_per_s: 100.0,
@@ -393,6 +403,10 @@ mod tests {
         let step = moving[1].point.x - moving[0].point.x;
         assert!(step < 0.1, "starts at rest: {step}");
         // 100 µm at 25 µm/s is 4 s plus the ramps.
-        assert!((moving.len() as f64 / 60.0 - 4.125).abs() < 0.05, "{}", moving.len());
+        assert!(
+            (moving.len() as f64 / 60.0 - 4.125).abs() < 0.05,
+            "{}",
+            moving.len()
+        );
     }
 }

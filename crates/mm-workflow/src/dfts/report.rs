@@ -9,9 +9,9 @@ use serde::Serialize;
 use super::path::PathSummary;
 use super::DftsConfig;
 use crate::event::Ending;
+use crate::event::TipState;
 use crate::run::Run;
 use crate::trace::{DftsRow, DftsStage, SegmentId};
-use crate::event::TipState;
 
 /// The paper's Fig. 11: mean orthogonal error of paths A–D, px.
 pub const PAPER_FIG11_PX: [(&str, f64); 4] = [("A", 0.31), ("B", 0.41), ("C", 0.23), ("D", 0.26)];
@@ -183,7 +183,8 @@ pub struct Figures {
 
 impl Figures {
     fn of(rows: &[&DftsRow], um_per_px: f64, dt_s: f64) -> Self {
-        let pick = |f: fn(&DftsRow) -> Option<f64>| -> Vec<f64> { rows.iter().filter_map(|r| f(r)).collect() };
+        let pick =
+            |f: fn(&DftsRow) -> Option<f64>| -> Vec<f64> { rows.iter().filter_map(|r| f(r)).collect() };
         Self {
             frames: rows.len(),
             tracked_frames: rows.iter().filter(|r| r.tracked_x_px.is_some()).count(),
@@ -303,13 +304,21 @@ pub struct DftsReport {
 
 impl DftsReport {
     /// Per-segment and overall figures, frame counts and times, once the run has ended.
-    pub(super) fn conclude<C: Camera, M: Manipulator, F: Focus>(&mut self, run: &Run<'_, C, M, F>, wall_s: f64) {
+    pub(super) fn conclude<C: Camera, M: Manipulator, F: Focus>(
+        &mut self,
+        run: &Run<'_, C, M, F>,
+        wall_s: f64,
+    ) {
         let upp = self.um_per_px_nominal;
         let dt_s = 1.0 / self.fps;
         let completed = self.ending.is_completed();
         self.segments.clear();
         for (i, segment) in self.drawn.iter_mut().enumerate() {
-            let on: Vec<&DftsRow> = self.records.iter().filter(|r| r.segment == Some(SegmentId(i))).collect();
+            let on: Vec<&DftsRow> = self
+                .records
+                .iter()
+                .filter(|r| r.segment == Some(SegmentId(i)))
+                .collect();
             let figures = Figures::of(&on, upp, dt_s);
             segment.mean_px = figures.tracked_to_path.map(|f| f.mean_px);
             let reached = self
@@ -336,7 +345,12 @@ impl DftsReport {
         let servo = self
             .records
             .iter()
-            .filter(|r| matches!(r.phase, DftsStage::Transit | DftsStage::Segment | DftsStage::Dwell))
+            .filter(|r| {
+                matches!(
+                    r.phase,
+                    DftsStage::Transit | DftsStage::Segment | DftsStage::Dwell
+                )
+            })
             .count();
         self.frames = FrameCounts {
             total: run.frames(),
@@ -344,7 +358,9 @@ impl DftsReport {
             servo_lost: self
                 .records
                 .iter()
-                .filter(|r| r.state == TipState::Lost && !matches!(r.phase, DftsStage::Lift | DftsStage::Stop))
+                .filter(|r| {
+                    r.state == TipState::Lost && !matches!(r.phase, DftsStage::Lift | DftsStage::Stop)
+                })
                 .count(),
             traced: self.records.len(),
         };

@@ -6,7 +6,9 @@ use mm_core::{Point2, Point3, Px, Um, Vector2, Vector3};
 use mm_rig::{Camera, Command, Focus, Manipulator, MotionLimits, Workspace};
 use mm_vision::tracker::TrackState;
 
-use super::path::{across_line, distance_to_line, sample_legs, segment_name, DftsPath, Leg, RefSample, Timing};
+use super::path::{
+    across_line, distance_to_line, sample_legs, segment_name, DftsPath, Leg, RefSample, Timing,
+};
 use super::report::{DftsReport, DrawnSegment, GuardedBox, ServoSetup};
 use super::{template_margin_px, DepthCompensation, DftsConfig, LIFT_SPEED_UM_PER_S};
 use crate::event::{AbortCause, DeviceRole, Event, Phase, ProgressUnit, TipState};
@@ -58,7 +60,11 @@ fn row_now<C: Camera, M: Manipulator, F: Focus>(
     z_offset_um: f64,
 ) -> DftsRow {
     let truth = run.true_tip();
-    let mut row = DftsRow::new(run.frame.info.index, run.frame.info.timestamp.as_secs_f64(), phase);
+    let mut row = DftsRow::new(
+        run.frame.info.index,
+        run.frame.info.timestamp.as_secs_f64(),
+        phase,
+    );
     row.segment = segment.map(SegmentId);
     row.true_x_px = truth.map(|t| t.image_px.x);
     row.true_y_px = truth.map(|t| t.image_px.y);
@@ -100,9 +106,18 @@ pub(super) fn exit_row<C: Camera, M: Manipulator, F: Focus>(
 }
 
 /// A progress line when a leg ends.
-fn leg_progress(run: &mut Run<'_, impl Camera, impl Manipulator, impl Focus>, report: &DftsReport, leg: Option<Leg>) {
+fn leg_progress(
+    run: &mut Run<'_, impl Camera, impl Manipulator, impl Focus>,
+    report: &DftsReport,
+    leg: Option<Leg>,
+) {
     let Some(Leg::Segment(i)) = leg else { return };
-    let on = || report.records.iter().filter(move |r| r.segment == Some(SegmentId(i)));
+    let on = || {
+        report
+            .records
+            .iter()
+            .filter(move |r| r.segment == Some(SegmentId(i)))
+    };
     let mean = |v: Vec<f64>| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
     let tracked: Vec<f64> = on().filter_map(|r| r.tracked_to_path_px).collect();
     let frames = tracked.len();
@@ -111,7 +126,9 @@ fn leg_progress(run: &mut Run<'_, impl Camera, impl Manipulator, impl Focus>, re
         "segment {}: {frames} frames, tracked tip to path mean {:.3} px{}",
         segment_name(i),
         mean(tracked).unwrap_or(f64::NAN),
-        truth.map_or(String::new(), |m| format!(", orthogonal tracking error mean {m:.3} px"))
+        truth.map_or(String::new(), |m| format!(
+            ", orthogonal tracking error mean {m:.3} px"
+        ))
     ));
 }
 
@@ -138,7 +155,9 @@ pub(super) fn servo<C: Camera, M: Manipulator, F: Focus>(
         }
     }
     if n == 0 {
-        return Err(Abort::lost_tip("the tracker lost the tip at rest before the servo started"));
+        return Err(Abort::lost_tip(
+            "the tracker lost the tip at rest before the servo started",
+        ));
     }
     let tip_px0 = (sum / f64::from(n)).to_point();
     let scale = PixelScale::new(um_per_px)?;
@@ -315,7 +334,10 @@ pub(super) fn servo<C: Camera, M: Manipulator, F: Focus>(
         let ref_px = image_from_robot * sample.point;
         row.ref_x_px = Some(ref_px.x);
         row.ref_y_px = Some(ref_px.y);
-        let true_px = row.true_x_px.zip(row.true_y_px).map(|(x, y)| Point2::<Px>::new(x, y));
+        let true_px = row
+            .true_x_px
+            .zip(row.true_y_px)
+            .map(|(x, y)| Point2::<Px>::new(x, y));
         if let Some(t) = true_px {
             row.path_error_px = Some(distance_to_line(t, from, to));
         }
@@ -367,7 +389,10 @@ pub(super) fn servo<C: Camera, M: Manipulator, F: Focus>(
                     device: DeviceRole::Manipulator,
                     fault,
                 },
-                message: format!("the manipulator reported a fault ({fault}) at frame {}", run.frame.info.index),
+                message: format!(
+                    "the manipulator reported a fault ({fault}) at frame {}",
+                    run.frame.info.index
+                ),
             });
         }
         if let Some(c) = compensator.as_mut() {

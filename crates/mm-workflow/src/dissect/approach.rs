@@ -65,7 +65,9 @@ pub fn move_z<C: Camera, M: Manipulator, F: Focus>(
     run.speed_um_per_s = speed;
     result?;
     if run.frames_lost() > lost_before {
-        return Err(Abort::lost_tip("the tracker lost the tip while the tool moved in z"));
+        return Err(Abort::lost_tip(
+            "the tracker lost the tip while the tool moved in z",
+        ));
     }
     Ok(())
 }

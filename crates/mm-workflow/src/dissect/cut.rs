@@ -257,7 +257,9 @@ pub fn follow_lap<C: Camera, M: Manipulator, F: Focus>(
         let u = match servo.command(x_next, pending, reference.at(k + 2), &window) {
             Ok(u) => u,
             Err(e) => {
-                out.failure = Some(Abort::controller(format!("the controller could not continue: {e}")));
+                out.failure = Some(Abort::controller(format!(
+                    "the controller could not continue: {e}"
+                )));
                 break;
             }
         };

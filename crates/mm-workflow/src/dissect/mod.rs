@@ -61,8 +61,8 @@ pub use report::{CellReport, DissectReport};
 
 use self::approach::{learn_at_cutting_focus, move_z, tip_focal_height, Pass, Z_SPEED_UM_PER_S};
 use self::plan::{
-    automatic_candidates, plan_cuts, started_across_shank, trial_plan, CutGeometry, PlannedCuts, MIN_TURN_RADIUS_UM,
-    NEEDLE_WIDTH_UM,
+    automatic_candidates, plan_cuts, started_across_shank, trial_plan, CutGeometry, PlannedCuts,
+    MIN_TURN_RADIUS_UM, NEEDLE_WIDTH_UM,
 };
 use self::report::{CalibrationSummary, Refusal, SlotSummary, NOTES};
 use crate::calibrate::{affine_calibration, AffineCalibrationParams};
@@ -360,7 +360,11 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
                 points_px: c.points.clone(),
             })
             .collect(),
-        refused: report.refused.iter().map(|r| (r.cell, r.reason.clone())).collect(),
+        refused: report
+            .refused
+            .iter()
+            .map(|r| (r.cell, r.reason.clone()))
+            .collect(),
     });
     run.info(format!(
         "planned {} of {} cells ({} refused)",
@@ -407,9 +411,20 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
             index,
             count,
         });
-        let matched = truth_labels.as_ref().and_then(|t| true_cell(&labels, t, cut.cell));
+        let matched = truth_labels
+            .as_ref()
+            .and_then(|t| true_cell(&labels, t, cut.cell));
         let t0 = run.frame.info.timestamp;
-        let outcome = cut_cell(run, config, &geometry, cut_px, cut, &calibration, &mut odometry_bias, report);
+        let outcome = cut_cell(
+            run,
+            config,
+            &geometry,
+            cut_px,
+            cut,
+            &calibration,
+            &mut odometry_bias,
+            report,
+        );
         let (lap, plane_offset, failure) = match outcome {
             Ok(CutEnd {
                 lap,
@@ -605,7 +620,10 @@ fn cut_cell<C: Camera, M: Manipulator, F: Focus>(
             Ok(()) => break,
             Err(e) if e.cause == AbortCause::LostTip && attempt == 0 => {
                 run.send(Command::Stop)?;
-                run.warn(format!("cell {}: {}; lifting and finding the tip again", cut.cell, e.message));
+                run.warn(format!(
+                    "cell {}: {}; lifting and finding the tip again",
+                    cut.cell, e.message
+                ));
                 run.set_phase(Phase::Seek);
                 let here = run.position()?;
                 let focal_here = run.focus_z()?;
@@ -633,7 +651,8 @@ fn cut_cell<C: Camera, M: Manipulator, F: Focus>(
             tip_here = (u.state != TrackState::Lost).then(|| u.measured.unwrap_or(u.filtered));
         }
     }
-    let lowest_focal_z = g.plane_focal_z - config.plane_above_section_um + FOCUS_SWEEP_LOWEST_ABOVE_SECTION_UM;
+    let lowest_focal_z =
+        g.plane_focal_z - config.plane_above_section_um + FOCUS_SWEEP_LOWEST_ABOVE_SECTION_UM;
     let found = match (g.shank_axis, tip_here) {
         (Some(axis), Some(tip)) => tip_focal_height(
             run,

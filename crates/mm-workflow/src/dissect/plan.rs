@@ -87,7 +87,9 @@ pub fn plan_cuts(
         let mut replaced = false;
         for (cell, reason) in refused {
             let Some(next) = rest.next() else { break };
-            notes.push(format!("cell {cell} left out ({reason}); taking cell {next} instead"));
+            notes.push(format!(
+                "cell {cell} left out ({reason}); taking cell {next} instead"
+            ));
             chosen.retain(|c| *c != cell);
             chosen.push(next);
             passed_over.push((cell, reason));
@@ -111,7 +113,11 @@ pub const MIN_AREA_SHARE_OF_MEDIAN: f64 = 0.4;
 /// The cells an automatic selection may cut, largest first: the well-separated labels,
 /// fragments (under [`MIN_AREA_SHARE_OF_MEDIAN`] of the median label) left out (said in
 /// `notes`).
-pub fn automatic_candidates(labels: &LabelImage, params: &PlanParams, notes: &mut Vec<String>) -> Result<Vec<u32>> {
+pub fn automatic_candidates(
+    labels: &LabelImage,
+    params: &PlanParams,
+    notes: &mut Vec<String>,
+) -> Result<Vec<u32>> {
     let stats = labels.stats();
     let mut areas: Vec<usize> = stats.values().map(|s| s.area).collect();
     areas.sort_unstable();

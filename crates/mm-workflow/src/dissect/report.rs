@@ -31,7 +31,9 @@ impl SignedStats {
         }
         let (min, max) = values
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+                (lo.min(v), hi.max(v))
+            });
         Some(Self {
             count: values.len(),
             mean: values.iter().sum::<f64>() / values.len() as f64,
