@@ -351,7 +351,7 @@ fn track_on_a_recorded_sequence_uses_its_truth_and_explains_bad_input() {
         (vec!["track", "--out", "x"], "--frames DIR"),
         (
             vec!["track", "--sim", "dfts", "--detector", "magic", "--out", "x"],
-            "\"magic\" is not a detection method",
+            "invalid value 'magic' for '--detector",
         ),
         (
             vec!["track", "--sim", "dfts", "--detector", "template", "--out", "x"],

@@ -138,7 +138,11 @@ fn bad_input_names_what_is_wrong() {
         &out,
     ]);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("--dimple-fit \"spline\""), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("invalid value 'spline' for '--dimple-fit"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]

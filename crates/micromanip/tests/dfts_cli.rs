@@ -117,12 +117,11 @@ fn csv(path: &Path) -> Vec<std::collections::HashMap<String, String>> {
 fn check_square(run: &Run, label: &str) -> Vec<f64> {
     assert!(run.output.status.success(), "{label}: {}", stderr(&run.output));
     let r = report(&run.out);
-    assert_eq!(r["outcome"], "completed", "{label}: {}", r["stop"]);
-    assert!(r["stop"].is_null());
+    assert_eq!(r["ending"]["status"], "completed", "{label}: {}", r["ending"]);
     for key in [
         "source",
         "path",
-        "settings",
+        "config",
         "detect",
         "focus",
         "calibration",
@@ -225,7 +224,7 @@ fn pixel_csv_and_svg_give_the_same_run() {
     assert_eq!(csv_errors, svg_errors, "the same vertices must give the same run");
     let r = report(&svg_run.out);
     assert_eq!(r["path"]["unit"], "px");
-    assert!(r["path"]["element"]
+    assert!(r["path"]["source"]
         .as_str()
         .unwrap()
         .contains("<path id=\"square\">"));
@@ -240,7 +239,7 @@ fn follows_a_small_svg_polygon_and_under_mpc() {
     );
     let mpc = dfts("square_um.csv", SQUARE_UM, 7, &["--controller", "mpc"]);
     check_square(&mpc, "seed 7, µm CSV, MPC");
-    assert_eq!(report(&mpc.out)["settings"]["controller"], "mpc");
+    assert_eq!(report(&mpc.out)["config"]["controller"], "mpc");
 }
 
 #[test]
@@ -277,7 +276,11 @@ fn bad_path_input_is_refused_naming_the_file() {
             "<svg><path id=\"c\" d=\"M0 0 C 1 1 2 2 3 3\"/></svg>",
             "curve command 'C'",
         ),
-        ("broken.svg", "<svg><path d=\"M0 0 L 5 5\"", "unterminated tag"),
+        (
+            "broken.svg",
+            "<svg><path d=\"M0 0 L 5 5\"",
+            "not a readable SVG document",
+        ),
         (
             "two.svg",
             "<svg><path d=\"M0 0 L5 5\"/><polyline points=\"0,0 5,5\"/></svg>",
@@ -325,9 +328,9 @@ fn check_stop_then_lift(out: &Path, frame: u64, lift_um: f64) {
         after[0]
     );
     let r = report(out);
-    let lift = &r["stop"]["lift"];
-    assert_eq!(lift["done"], true, "{lift}");
-    let from = lift["from_um"].as_array().unwrap();
+    let exit = &r["ending"]["safe_exit"];
+    assert_eq!(exit["lifted"], true, "{exit}");
+    let from = exit["lift_from_um"].as_array().unwrap();
     let moves: Vec<_> = after.iter().filter(|c| c["command"] != "stop").collect();
     assert_eq!(moves.len(), 1, "only the lift may follow the stop: {moves:?}");
     let lift_cmd = moves[0];
@@ -361,14 +364,16 @@ fn a_device_fault_stops_lifts_and_reports_why() {
     assert!(!run.output.status.success());
     let e = stderr(&run.output);
     assert!(
-        e.contains("fault (limit switch)") && e.contains("tool lifted 100 µm"),
+        e.contains("fault (limit switch)") && e.contains("tool lifted"),
         "{e}"
     );
     let r = report(&run.out);
-    assert_eq!(r["outcome"], "stopped");
-    assert_eq!(r["stop"]["kind"], "device_fault");
-    assert_eq!(r["stop"]["detail"]["fault"], "limit_switch");
-    assert_eq!(r["stop"]["phase"], "servo");
+    let ending = &r["ending"];
+    assert_eq!(ending["status"], "stopped");
+    assert_eq!(ending["cause"]["kind"], "device_fault");
+    assert_eq!(ending["cause"]["fault"], "limit_switch");
+    assert_eq!(ending["phase"], "servo");
+    assert!(run.out.join("FAILED").is_file(), "a stopped run is marked");
     // The fault frame: the servo's 101st frame.
     let trace = csv(&run.out.join("trace.csv"));
     let servo: Vec<_> = trace
@@ -389,13 +394,14 @@ fn a_manipulator_that_stops_answering_is_reported() {
     assert!(!run.output.status.success());
     let e = stderr(&run.output);
     assert!(
-        e.contains("does not answer (disconnected)") && e.contains("check it by hand"),
+        e.contains("(disconnected)") && e.contains("check the rig by hand"),
         "{e}"
     );
     let r = report(&run.out);
-    assert_eq!(r["stop"]["detail"]["fault"], "disconnected");
-    assert_eq!(r["stop"]["lift"]["done"], false);
-    assert!(r["stop"]["stop_error"]
+    let ending = &r["ending"];
+    assert_eq!(ending["cause"]["fault"], "disconnected");
+    assert_eq!(ending["safe_exit"]["lifted"], false, "no lift may be claimed");
+    assert!(ending["safe_exit"]["stop_error"]
         .as_str()
         .unwrap()
         .contains("does not answer"));
@@ -415,11 +421,16 @@ fn losing_the_tip_stops_within_one_frame_then_lifts() {
     let e = stderr(&run.output);
     assert!(e.contains("lost the tip") && e.contains("tool lifted"), "{e}");
     let r = report(&run.out);
-    assert_eq!(r["stop"]["kind"], "lost_tip", "{}", r["stop"]);
+    let ending = &r["ending"];
+    assert_eq!(ending["cause"]["kind"], "lost_tip", "{ending}");
     let trace = csv(&run.out.join("trace.csv"));
     let lost = trace.iter().find(|row| row["state"] == "lost").unwrap();
     assert_eq!(lost["phase"], "segment");
     let frame = lost["frame"].parse::<u64>().unwrap();
-    assert_eq!(r["stop"]["detail"]["frame"].as_u64(), Some(frame));
+    let reason = ending["reason"].as_str().unwrap();
+    assert!(
+        reason.contains(&format!("lost the tip at frame {frame} ")),
+        "{reason}"
+    );
     check_stop_then_lift(&run.out, frame, 100.0);
 }

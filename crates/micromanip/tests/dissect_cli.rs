@@ -24,7 +24,7 @@ fn dissects_one_cell_on_the_tissue_scene() {
     assert!(o.status.success(), "{}", stderr(&o));
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
-    assert!(report["aborted"].is_null(), "{}", report["aborted"]);
+    assert_eq!(report["ending"]["status"], "completed", "{}", report["ending"]);
     let cells = report["cells"].as_array().unwrap();
     assert_eq!(cells.len(), 1, "{report}");
     let cell = &cells[0];
@@ -66,11 +66,11 @@ fn trial_arguments_are_checked_before_anything_moves() {
     for (extra, says) in [
         (
             &["--trial", "triangle"][..],
-            "--trial \"triangle\": expected rectangle or circle",
+            "invalid value 'triangle' for '--trial",
         ),
         (
             &["--trial", "circle", "--cells", "3"][..],
-            "leave out --cells and --masks",
+            "leave out the cells and the masks",
         ),
         (
             &["--trial", "circle", "--trial-size-um", "-5"][..],
@@ -78,7 +78,7 @@ fn trial_arguments_are_checked_before_anything_moves() {
         ),
         (
             &["--controller", "pid"][..],
-            "--controller \"pid\": expected mpc or pservo",
+            "invalid value 'pid' for '--controller",
         ),
         (
             &["--controller", "pservo", "--gain-per-s", "0"][..],
@@ -176,9 +176,11 @@ fn a_device_fault_stops_the_cut_lifts_the_tool_and_says_why() {
         err.contains("LimitSwitch") && err.contains("tool lifted"),
         "{err}"
     );
-    let aborted = &report["aborted"];
-    assert!(aborted["reason"].as_str().unwrap().contains("fault"), "{aborted}");
-    assert_eq!(aborted["tool_lifted"], true);
+    let ending = &report["ending"];
+    assert_eq!(ending["phase"], "cutting", "{ending}");
+    assert_eq!(ending["cause"]["fault"], "limit_switch", "{ending}");
+    assert!(ending["reason"].as_str().unwrap().contains("fault"), "{ending}");
+    assert_eq!(ending["safe_exit"]["lifted"], true);
     // Ground truth: the apex is out of the section again (it cut 1.5 µm below the top).
     let height = report["truth_final_tip_above_section_um"].as_f64().unwrap();
     assert!(height > 0.0, "the tip ends {height} µm above the section top");
@@ -192,10 +194,12 @@ fn a_manipulator_that_stops_answering_ends_the_run_with_the_reason() {
     assert!(!ok);
     assert!(err.contains("does not answer"), "{err}");
     assert!(
-        err.contains("could not be lifted"),
+        err.contains("check the rig by hand"),
         "the report must not claim a lift: {err}"
     );
-    assert_eq!(report["aborted"]["tool_lifted"], false, "{}", report["aborted"]);
+    let exit = &report["ending"]["safe_exit"];
+    assert_eq!(exit["lifted"], false, "{exit}");
+    assert_eq!(exit["stopped"], false, "{exit}");
     assert_eq!(report["cells"][0]["completed"], false);
 }
 
@@ -204,7 +208,7 @@ fn losing_the_tip_stops_within_one_frame_and_lifts() {
     // A bumped focus knob: the focal plane jumps 1.5 mm, the tracker loses the tip.
     let (ok, err, report, trace) = disturbed("--sim-defocus-um", "1500@40");
     assert!(!ok);
-    let reason = report["aborted"]["reason"].as_str().unwrap();
+    let reason = report["ending"]["reason"].as_str().unwrap();
     assert!(reason.contains("lost the tip at frame"), "{err}");
     let lost_frame: u64 = reason.rsplit(' ').next().unwrap().parse().unwrap();
     // The trace has one row per velocity command: the last is the frame before the lost one.
@@ -215,7 +219,7 @@ fn losing_the_tip_stops_within_one_frame_and_lifts() {
         lost_frame,
         "a command was sent after the tip was lost: {last}"
     );
-    assert_eq!(report["aborted"]["tool_lifted"], true);
+    assert_eq!(report["ending"]["safe_exit"]["lifted"], true);
     let height = report["truth_final_tip_above_section_um"].as_f64().unwrap();
     assert!(height > 0.0, "the tip ends {height} µm above the section top");
 }

@@ -80,8 +80,10 @@ pub fn run(args: &DftsArgs) -> Result<()> {
     let report = run_dfts(&mut run, &config, &path).map_err(flag_error)?;
     let summary = run.close();
     let out = folder.path();
-    write_json(out, "report.json", &report)?;
     let files = report_page::write(out, &report)?;
+    let mut json = serde_json::to_value(&report)?;
+    json["files"] = serde_json::json!(files);
+    write_json(out, "report.json", &json)?;
     let failure = failure_reason(&report.ending, &summary);
     let done = conclude(folder, failure)?;
     println!(

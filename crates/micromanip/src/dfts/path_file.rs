@@ -282,10 +282,19 @@ fn parse_path_data(d: &str) -> Result<Vec<Point2<Px>>, String> {
                 continue;
             }
             curve => {
+                let (letter, abs) = match curve {
+                    PathSegment::CurveTo { abs, .. } => ('C', abs),
+                    PathSegment::SmoothCurveTo { abs, .. } => ('S', abs),
+                    PathSegment::Quadratic { abs, .. } => ('Q', abs),
+                    PathSegment::SmoothQuadratic { abs, .. } => ('T', abs),
+                    PathSegment::EllipticalArc { abs, .. } => ('A', abs),
+                    _ => ('?', true),
+                };
+                let letter = if abs { letter } else { letter.to_ascii_lowercase() };
                 return Err(format!(
-                    "a curve ({curve:?}) is not supported; flatten curves into line segments first (e.g. \
+                    "curve command '{letter}' is not supported; flatten curves into line segments first (e.g. \
                      Inkscape: Extensions > Modify Path > Flatten Beziers) or draw a polyline"
-                ))
+                ));
             }
         };
         points.push(Point2::new(current.0, current.1));
