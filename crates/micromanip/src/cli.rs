@@ -180,12 +180,12 @@ pub struct DftsArgs {
     /// On an early stop, lift the tool this far, µm.
     #[arg(long, default_value_t = 100.0, allow_negative_numbers = true)]
     pub lift_um: f64,
-    /// Simulator fault injection, to exercise the safe exit: KIND@[PHASE:]FRAME latches a
+    /// Simulator fault injection, to exercise the safe exit: KIND@FRAME or KIND@PHASE:FRAME latches a
     /// manipulator fault (timeout, disconnected, limit-switch, other) at that frame of the
     /// phase (default phase: servo).
     #[arg(long)]
     pub sim_fault: Option<String>,
-    /// Simulator disturbance, to exercise the lost-tip stop: DZ@[PHASE:]FRAME moves the focal
+    /// Simulator disturbance, to exercise the lost-tip stop: DZ@FRAME or DZ@PHASE:FRAME moves the focal
     /// plane by DZ µm at that frame of the phase (a bumped focus knob; default phase: servo).
     #[arg(long, allow_negative_numbers = true)]
     pub sim_defocus_um: Option<String>,
@@ -247,12 +247,12 @@ pub struct DissectArgs {
     /// Clearance kept between the groove and the cell, µm (as `plan`).
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub clearance_um: f64,
-    /// Simulator fault injection, to exercise the safe exit: KIND@[PHASE:]FRAME latches a
+    /// Simulator fault injection, to exercise the safe exit: KIND@FRAME or KIND@PHASE:FRAME latches a
     /// manipulator fault (timeout, disconnected, limit-switch, other) at that frame of the
     /// phase (counted over all cuts, from 0; default phase: cutting).
     #[arg(long)]
     pub sim_fault: Option<String>,
-    /// Simulator disturbance, to exercise the lost-tip stop: DZ@[PHASE:]FRAME moves the focal
+    /// Simulator disturbance, to exercise the lost-tip stop: DZ@FRAME or DZ@PHASE:FRAME moves the focal
     /// plane by DZ µm at that frame of the phase (default phase: cutting).
     #[arg(long, allow_negative_numbers = true)]
     pub sim_defocus_um: Option<String>,

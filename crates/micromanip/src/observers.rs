@@ -79,7 +79,7 @@ impl Observer for Terminal {
             }
             Event::Frame(_) => {
                 self.frames += 1;
-                if self.frames % 30 == 0 {
+                if self.frames.is_multiple_of(30) {
                     self.bar.set_message(format!("frame {}", self.frames));
                 }
             }

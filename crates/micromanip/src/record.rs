@@ -140,7 +140,7 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     } else {
         None
     };
-    let mut camera = ReplayCamera::open(&record.join(FRAMES_DIR))?;
+    let mut camera = ReplayCamera::open(record.join(FRAMES_DIR))?;
     let folder = RunFolder::create(&args.out, args.overwrite, &[args.run.as_path()])?;
     let report = replay(
         events,

@@ -342,12 +342,15 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
     Ok(())
 }
 
+/// A tip and the direction towards it from the shank, px.
+type TipAndDirection = (Point2<Px>, Vector2<Px>);
+
 /// The motion cue during a sideways square: the tip and the direction towards it.
 fn motion_cue<C: Camera, M: Manipulator, F: Focus>(
     run: &mut Run<'_, C, M, F>,
     leg_um: f64,
     um_per_px: f64,
-) -> Result<Option<(Point2<Px>, Vector2<Px>)>, Abort> {
+) -> Result<Option<TipAndDirection>, Abort> {
     let mut detector = MotionCueDetector::new(MotionCueConfig::for_pixel_size(um_per_px)?)?;
     let mut luma = Vec::new();
     run.grab()?;

@@ -117,6 +117,8 @@ pub struct ObserverSummary {
     pub dropped: Vec<(String, u64, u64)>,
 }
 
+// Events go by value so that emitting one does not allocate; the small variants are rare.
+#[allow(clippy::large_enum_variant)]
 enum Message {
     Event(Event),
     NewestFrame,

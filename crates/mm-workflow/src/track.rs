@@ -241,7 +241,7 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
         run.emit(crate::event::Event::Trace(TraceRow::Track(row)));
         index += 1;
         report.frames = index;
-        if index % PROGRESS_EVERY == 0 {
+        if index.is_multiple_of(PROGRESS_EVERY) {
             run.progress(index, config.frames.unwrap_or(index), ProgressUnit::Frames);
         }
     }

@@ -57,7 +57,7 @@ impl Arm {
         if to_go.norm() <= step {
             self.position = self.target;
         } else {
-            self.position = self.position + to_go * (step / to_go.norm());
+            self.position += to_go * (step / to_go.norm());
         }
     }
 }

@@ -233,7 +233,7 @@ pub fn follow_lap<C: Camera, M: Manipulator, F: Focus>(
                 )));
                 break;
             }
-            if gated_in_a_row % GATED_FRAMES_BEFORE_RESTART == 0 {
+            if gated_in_a_row.is_multiple_of(GATED_FRAMES_BEFORE_RESTART) {
                 let at = calibration.image_from_robot * odometry_um;
                 let time = run.frame.info.timestamp;
                 if run.restart_tracker_at(at, time) {
