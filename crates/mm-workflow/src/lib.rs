@@ -45,6 +45,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod abort;
 pub mod calibrate;
 pub mod cancel;
 pub mod config;
@@ -55,12 +56,14 @@ pub mod event;
 pub mod focus;
 pub mod follow;
 pub mod hooks;
+pub mod latch;
 pub mod metrics;
 pub mod moves;
 pub mod observer;
 pub mod replay;
 pub mod rig;
 pub mod run;
+mod safe_exit;
 pub mod servo;
 pub mod sim;
 pub mod trace;
@@ -70,6 +73,7 @@ pub use cancel::CancelToken;
 pub use config::ConfigError;
 pub use event::{AbortCause, Ending, Event, Phase, SafeExitReport, Workflow};
 pub use hooks::{Disturbance, Evaluator, Pace, RealTime, RecordedTruth, TrueTip};
+pub use latch::StopLatch;
 pub use observer::{Delivery, FrameInterest, Observer, ObserverError, Observers};
-pub use rig::{NoFocus, NoManipulator, Rig, RigInfo};
+pub use rig::{JogError, NoFocus, NoManipulator, Rig, RigInfo};
 pub use run::{Abort, Run, SafeExitPlan};

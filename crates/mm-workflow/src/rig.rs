@@ -9,12 +9,13 @@ use std::sync::{Arc, Mutex};
 
 use mm_core::{Clock, Point3, Um, Vector3};
 use mm_rig::{
-    Camera, Command, Focus, Guarded, Manipulator, ManipulatorStatus, MotionLimits, RigError, RigErrorKind,
-    Workspace,
+    Camera, Command, Focus, GuardError, Guarded, Manipulator, ManipulatorStatus, MotionLimits, RigError,
+    RigErrorKind, Workspace,
 };
 
 use crate::follow::ToolKind;
 use crate::hooks::{Disturbance, Evaluator, Pace};
+use crate::latch::StopLatch;
 
 /// What a run needs to know about the rig besides its devices.
 #[derive(Clone, Debug, PartialEq)]
@@ -116,6 +117,7 @@ pub struct Rig<C: Camera, M: Manipulator, F: Focus> {
     pub(crate) pace: Box<dyn Pace>,
     pub(crate) clock: Arc<dyn Clock>,
     pub(crate) log: Arc<Mutex<Vec<DeviceCommand>>>,
+    pub(crate) latch: StopLatch,
 }
 
 impl<C: Camera, M: Manipulator, F: Focus> std::fmt::Debug for Rig<C, M, F> {
@@ -128,6 +130,23 @@ impl<C: Camera, M: Manipulator, F: Focus> std::fmt::Debug for Rig<C, M, F> {
             .field("disturbance", &self.disturbance.is_some())
             .finish()
     }
+}
+
+/// A manual move was refused or failed.
+#[derive(Debug, thiserror::Error)]
+pub enum JogError<E: std::error::Error> {
+    /// The stop latch is tripped: nothing moves until it is reset.
+    #[error("the software stop is latched ({reason}); reset it before moving")]
+    Latched {
+        /// Why it was tripped.
+        reason: String,
+    },
+    /// The rig has no such device.
+    #[error("this rig has no focus drive")]
+    NoDevice,
+    /// The device refused or failed.
+    #[error(transparent)]
+    Device(E),
 }
 
 /// The guard would not take the configured limits.
@@ -169,6 +188,7 @@ impl<C: Camera, M: Manipulator, F: Focus> Rig<C, M, F> {
             pace,
             clock,
             log,
+            latch: StopLatch::new(),
         })
     }
 
@@ -217,6 +237,59 @@ impl<C: Camera, M: Manipulator, F: Focus> Rig<C, M, F> {
     /// The ground truth, if the rig has one (evaluation only).
     pub fn evaluator(&self) -> Option<&dyn Evaluator> {
         self.evaluator.as_deref()
+    }
+
+    /// The software stop's latch (clone it for a stop button).
+    pub fn stop_latch(&self) -> StopLatch {
+        self.latch.clone()
+    }
+
+    /// Stops all motion now (always allowed, latched or not).
+    pub fn stop_now(&mut self) -> Result<(), GuardError<M::Error>> {
+        self.arm.stop()
+    }
+
+    /// A manual move by `delta` at `speed_um_per_s` through the guard (jogging, outside a
+    /// workflow); refused while the stop latch is tripped.
+    pub fn jog(
+        &mut self,
+        delta: Vector3<Um>,
+        speed_um_per_s: f64,
+    ) -> Result<(), JogError<GuardError<M::Error>>> {
+        if self.latch.is_tripped() {
+            return Err(JogError::Latched {
+                reason: self.latch.reason().unwrap_or_default(),
+            });
+        }
+        self.arm.move_by(delta, speed_um_per_s).map_err(JogError::Device)
+    }
+
+    /// The manipulator's position and motion (through the guard).
+    pub fn status(&mut self) -> Result<ManipulatorStatus, GuardError<M::Error>> {
+        self.arm.status()
+    }
+
+    /// The focus drive's height, µm, when there is one.
+    pub fn focus_z(&mut self) -> Option<Result<f64, F::Error>> {
+        self.focus.as_mut().map(|f| f.z_um())
+    }
+
+    /// Moves the focal plane (manual focus, outside a workflow); refused while latched.
+    pub fn move_focus(&mut self, z_um: f64) -> Result<(), JogError<F::Error>> {
+        if self.latch.is_tripped() {
+            return Err(JogError::Latched {
+                reason: self.latch.reason().unwrap_or_default(),
+            });
+        }
+        match self.focus.as_mut() {
+            Some(f) => f.move_z_to(z_um).map_err(JogError::Device),
+            None => Err(JogError::NoDevice),
+        }
+    }
+
+    /// Grabs a frame outside a workflow (a live view while idle).
+    pub fn grab(&mut self, frame: &mut mm_core::Frame) -> Result<(), C::Error> {
+        self.camera.grab(frame)
     }
 }
 

@@ -6,165 +6,53 @@
 //! observers, so a stop request or a failed observer is seen within one frame. Every command
 //! goes through [`Run::send`], so the guard and the observers see it.
 //!
-//! ## The safe exit
-//! A workflow's body returns `Result<(), Abort>`; [`Run::finish`] turns an `Err` into the one
-//! safe exit, whatever the cause (error, cancel, lost tip, device fault, controller error,
-//! observer failure): Stop first, wait for the tool to stop, then lift it straight up the
-//! robot's z to the clear height the workflow set ([`SafeExitPlan`]), and report what was done.
-//! Nothing in a workflow can return past it: the body has no way to reach the caller but
-//! through `finish`.
+//! A workflow's body returns `Result<(), Abort>`; [`Run::finish`] (`safe_exit`) turns an
+//! `Err` into the one safe exit, whatever the cause (error, cancel, lost tip, device fault,
+//! controller error, observer failure).
 
 use std::sync::Arc;
-use std::time::Duration;
 
 use mm_core::{Affine2, Clock, Frame, PixelFormat, Point2, Point3, Px, RealClock, Timestamp, Um};
-use mm_rig::{Camera, Command, DeviceError, Focus, Manipulator, ManipulatorStatus, MotionLimits};
+use mm_rig::{Camera, Command, Focus, Manipulator, ManipulatorStatus, MotionLimits};
 
+pub use crate::abort::Abort;
 use crate::cancel::CancelToken;
 use crate::event::{
-    AbortCause, CommandSent, DeviceRole, Ending, Event, FollowerAction, FrameMeta, Phase, Progress,
-    ProgressUnit, SafeExitReport, TipEstimate, TipState, Workflow,
+    AbortCause, CommandSent, DeviceRole, Event, FollowerAction, FrameMeta, Phase, Progress, ProgressUnit,
+    TipEstimate, TipState, Workflow,
 };
 use crate::follow::{FollowStep, FollowerSpec, TipFollower};
 use crate::hooks::{Evaluator, TrueTip};
 use crate::observer::{ObserverSummary, Observers};
 use crate::rig::Rig;
+pub use crate::safe_exit::{ExitFrame, SafeExitPlan};
 
-/// Frames allowed for the tool to come to rest after the safe exit's Stop.
-const STOP_FRAMES: u32 = 60;
-/// Frames allowed beyond the lift's own duration for it to finish.
-const LIFT_EXTRA_FRAMES: u32 = 120;
 /// Frame interval assumed when the camera does not say, s.
 const DEFAULT_FRAME_INTERVAL_S: f64 = 1.0 / 30.0;
 
-/// Why a run's body stopped: the cause and a message naming what failed.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("{message}")]
-pub struct Abort {
-    /// The kind of cause.
-    pub cause: AbortCause,
-    /// What happened.
-    pub message: String,
-}
-
-impl Abort {
-    /// A failure of a step (detector, calibration, planner, a check).
-    pub fn failed(message: impl Into<String>) -> Self {
-        Self {
-            cause: AbortCause::Failed,
-            message: message.into(),
-        }
-    }
-
-    /// The tracker lost the tip, or the detector never found it.
-    pub fn lost_tip(message: impl Into<String>) -> Self {
-        Self {
-            cause: AbortCause::LostTip,
-            message: message.into(),
-        }
-    }
-
-    /// The controller could not continue.
-    pub fn controller(message: impl Into<String>) -> Self {
-        Self {
-            cause: AbortCause::Controller,
-            message: message.into(),
-        }
-    }
-
-    /// A device error.
-    pub fn device<E: DeviceError>(device: DeviceRole, error: &E) -> Self {
-        let what = match device {
-            DeviceRole::Camera => "the camera",
-            DeviceRole::Manipulator => "the manipulator",
-            DeviceRole::Focus => "the focus drive",
-        };
-        Self {
-            cause: AbortCause::DeviceFault {
-                device,
-                fault: error.kind(),
-            },
-            message: format!("{what} failed ({}): {error}", error.kind()),
-        }
-    }
-
-    /// The same cause with context in front of the message.
-    pub fn context(mut self, context: impl std::fmt::Display) -> Self {
-        self.message = format!("{context}: {}", self.message);
-        self
-    }
-}
-
-macro_rules! failed_from {
-    ($($error:ty),+) => {
-        $(impl From<$error> for Abort {
-            fn from(e: $error) -> Self {
-                Abort::failed(e.to_string())
-            }
-        })+
-    };
-}
-failed_from!(
-    mm_vision::error::VisionError,
-    mm_calib::CalibError,
-    mm_plan::PlanError,
-    mm_deform::DeformError,
-    mm_core::CoreError
-);
-
-impl From<mm_control::ControlError> for Abort {
-    fn from(e: mm_control::ControlError) -> Self {
-        Abort::controller(e.to_string())
-    }
-}
-
-/// Where the safe exit takes the tool: straight up the robot's z to at least `clear_z_um`,
-/// and at least `min_lift_um` above where it stopped.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SafeExitPlan {
-    /// Robot z clear of the specimen, µm, once the workflow knows it.
-    pub clear_z_um: Option<f64>,
-    /// Lift at least this far, µm.
-    pub min_lift_um: f64,
-    /// Lift speed, µm/s (clamped by the guard).
-    pub lift_speed_um_per_s: f64,
-}
-
-impl Default for SafeExitPlan {
-    fn default() -> Self {
-        Self {
-            clear_z_um: None,
-            min_lift_um: 10.0,
-            lift_speed_um_per_s: 50.0,
-        }
-    }
-}
-
-/// What a workflow does with each frame of the safe exit: the run, what the follower made of
-/// the frame (when there is a follower), and whether the tool is lifting.
-pub type ExitFrame<'a, 'r, C, M, F> = dyn FnMut(&mut Run<'r, C, M, F>, Option<FollowStep>, bool) + 'a;
-
 /// One run of a workflow on a rig.
 pub struct Run<'r, C: Camera, M: Manipulator, F: Focus> {
-    rig: &'r mut Rig<C, M, F>,
-    observers: Observers,
-    cancel: CancelToken,
-    workflow: Workflow,
+    pub(crate) rig: &'r mut Rig<C, M, F>,
+    pub(crate) observers: Observers,
+    pub(crate) cancel: CancelToken,
+    pub(crate) workflow: Workflow,
     /// The frame grabbed last.
     pub frame: Frame,
-    follower: Option<TipFollower>,
-    phase: Phase,
-    phase_frames: [u64; Phase::ALL.len()],
-    frames: u64,
-    lost: u64,
+    pub(crate) follower: Option<TipFollower>,
+    pub(crate) phase: Phase,
+    pub(crate) phase_frames: [u64; Phase::ALL.len()],
+    pub(crate) frames: u64,
+    pub(crate) lost: u64,
     /// Path speed of [`Run::move_to`], µm/s.
     pub speed_um_per_s: f64,
     /// Every point [`Run::visit`] measures is approached from this far below it in x and y, µm.
     pub approach_um: f64,
-    safe: SafeExitPlan,
-    robot_from_image: Option<Affine2<Um, Px>>,
-    wall: RealClock,
-    started: Timestamp,
+    pub(crate) safe: SafeExitPlan,
+    pub(crate) robot_from_image: Option<Affine2<Um, Px>>,
+    pub(crate) wall: RealClock,
+    /// The stop latch was already tripped when the run began: its safe exit only stops.
+    pub(crate) latched_at_start: bool,
+    pub(crate) started: Timestamp,
 }
 
 impl<C: Camera, M: Manipulator, F: Focus> std::fmt::Debug for Run<'_, C, M, F> {
@@ -192,6 +80,7 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
         observers.set_blocking(rig.pace.is_simulated());
         let wall = RealClock::new();
         let started = wall.now();
+        let latched_at_start = rig.latch.is_tripped();
         let mut run = Self {
             rig,
             observers,
@@ -210,6 +99,7 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
             robot_from_image: None,
             wall,
             started,
+            latched_at_start,
         };
         let source = run.rig.info.source.clone();
         run.emit(Event::Started { workflow, source });
@@ -327,8 +217,16 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
         self.rig.evaluator.as_ref().and_then(|e| e.tip(frame))
     }
 
-    /// Fails when the run was asked to stop or an observer failed.
+    /// Fails when the run was asked to stop (the cancel token or the rig's stop latch) or an
+    /// observer failed.
     pub fn check(&self) -> Result<(), Abort> {
+        if self.rig.latch.is_tripped() {
+            let reason = self.rig.latch.reason().unwrap_or_else(|| "stop latched".into());
+            return Err(Abort {
+                cause: AbortCause::Cancelled,
+                message: format!("the software stop is latched: {reason}"),
+            });
+        }
         if self.cancel.is_cancelled() {
             let reason = self.cancel.reason().unwrap_or_else(|| "stop requested".into());
             return Err(Abort {
@@ -354,7 +252,7 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
             .map_err(|e| Abort::device(DeviceRole::Camera, &e))
     }
 
-    fn grab_unchecked(&mut self) -> Result<(), C::Error> {
+    pub(crate) fn grab_unchecked(&mut self) -> Result<(), C::Error> {
         let index = phase_index(self.phase);
         if let Some(d) = self.rig.disturbance.as_mut() {
             d.before_frame(self.phase, self.phase_frames[index]);
@@ -491,14 +389,24 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
         self.follower_action(FollowerAction::Reset);
     }
 
-    /// Sends a command through the guard.
+    /// Sends a command through the guard; while the stop latch is tripped only Stop goes out.
     pub fn send(&mut self, command: Command) -> Result<(), Abort> {
+        if self.rig.latch.is_tripped() && command != Command::Stop {
+            self.tell_command(command, false);
+            return Err(Abort {
+                cause: AbortCause::Cancelled,
+                message: format!(
+                    "the software stop is latched ({}): {command:?} was not sent",
+                    self.rig.latch.reason().unwrap_or_default()
+                ),
+            });
+        }
         let result = self.rig.arm.send(command);
         self.tell_command(command, result.is_ok());
         result.map_err(|e| Abort::device(DeviceRole::Manipulator, &e))
     }
 
-    fn tell_command(&mut self, requested: Command, accepted: bool) {
+    pub(crate) fn tell_command(&mut self, requested: Command, accepted: bool) {
         let sent = {
             let mut log = self
                 .rig
@@ -609,150 +517,11 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
         }
     }
 
-    /// Ends the run: on `Err`, the safe exit (module docs); tells the observers how it ended.
-    pub fn finish(&mut self, result: Result<(), Abort>) -> Ending {
-        self.finish_with(result, &mut |_, _, _| {})
-    }
-
-    /// As [`Run::finish`], calling `each_frame` for every frame grabbed during the safe exit
-    /// with what the follower made of it (when there is one) and `true` while lifting, e.g.
-    /// for a trace row.
-    pub fn finish_with(
-        &mut self,
-        result: Result<(), Abort>,
-        each_frame: &mut ExitFrame<'_, 'r, C, M, F>,
-    ) -> Ending {
-        let ending = match result {
-            Ok(()) => Ending::Completed,
-            Err(abort) => {
-                let phase = self.phase;
-                self.emit(Event::Aborted {
-                    phase,
-                    cause: abort.cause.clone(),
-                    reason: abort.message.clone(),
-                });
-                let safe_exit = self.safe_exit(each_frame);
-                self.emit(Event::SafeExit(safe_exit.clone()));
-                Ending::Stopped {
-                    phase,
-                    cause: abort.cause,
-                    reason: abort.message,
-                    safe_exit,
-                }
-            }
-        };
-        self.set_phase(Phase::Done);
-        self.emit(Event::Finished {
-            ending: ending.clone(),
-        });
-        ending
-    }
-
     /// Closes the run: every event delivered, every observer finished; the rig's limits are
     /// the configured ones again.
     pub fn close(self) -> ObserverSummary {
         self.rig.arm.relax();
         self.observers.finish()
-    }
-
-    /// A frame during the safe exit: never fails; when the camera does not deliver, time is
-    /// let pass so the manipulator still moves.
-    fn exit_frame(&mut self, each_frame: &mut ExitFrame<'_, 'r, C, M, F>, lifting: bool) {
-        match self.grab_unchecked() {
-            Ok(()) => {
-                let step = if self.follower.is_some() {
-                    self.follow_latest().ok()
-                } else {
-                    None
-                };
-                each_frame(self, step, lifting);
-            }
-            Err(_) => {
-                let dt = self.frame_interval_s();
-                self.rig.pace.wait(Duration::from_nanos((dt * 1e9) as u64));
-            }
-        }
-    }
-
-    fn wait_until_still(
-        &mut self,
-        frames: u32,
-        each_frame: &mut ExitFrame<'_, 'r, C, M, F>,
-        lifting: bool,
-    ) -> Result<(), String> {
-        for _ in 0..frames {
-            self.exit_frame(each_frame, lifting);
-            match self.rig.arm.status() {
-                Ok(s) if s.moving => continue,
-                Ok(_) => return Ok(()),
-                Err(e) => return Err(format!("the manipulator does not answer: {e}")),
-            }
-        }
-        Err(format!("still moving after {frames} frames"))
-    }
-
-    /// Stop, then lift clear; never fails: what could not be done is in the report.
-    fn safe_exit(&mut self, each_frame: &mut ExitFrame<'_, 'r, C, M, F>) -> SafeExitReport {
-        self.set_phase(Phase::SafeExit);
-        let mut report = SafeExitReport::default();
-        if !self.rig.info.has_manipulator {
-            report.stopped = true;
-            report.lift_error = Some("the rig has no manipulator".into());
-            return report;
-        }
-        let stop = self.rig.arm.stop();
-        self.tell_command(Command::Stop, stop.is_ok());
-        match stop {
-            Ok(()) => report.stopped = true,
-            Err(e) => {
-                report.stop_error = Some(e.to_string());
-                return report;
-            }
-        }
-        if let Err(e) = self.wait_until_still(STOP_FRAMES, each_frame, false) {
-            report.lift_error = Some(format!("after the stop, {e}"));
-            // Try again: a tool that keeps moving must not be left so.
-            let again = self.rig.arm.stop();
-            self.tell_command(Command::Stop, again.is_ok());
-            return report;
-        }
-        let from = match self.rig.arm.position() {
-            Ok(p) => p,
-            Err(e) => {
-                report.lift_error = Some(format!("cannot read the position: {e}"));
-                return report;
-            }
-        };
-        report.lift_from_um = Some(from);
-        let plan = self.safe;
-        let z = plan.clear_z_um.map_or(from.z + plan.min_lift_um, |clear| {
-            clear.max(from.z + plan.min_lift_um)
-        });
-        let target = Point3::new(from.x, from.y, z);
-        let lift = Command::MoveTo {
-            target,
-            speed_um_per_s: plan.lift_speed_um_per_s,
-        };
-        let sent = self.rig.arm.send(lift);
-        self.tell_command(lift, sent.is_ok());
-        if let Err(e) = sent {
-            report.lift_error = Some(format!("the lift was refused: {e}"));
-            return report;
-        }
-        let speed = plan
-            .lift_speed_um_per_s
-            .min(self.rig.arm.effective_limits().max_speed_um_per_s);
-        let lift_frames = ((z - from.z) / speed / self.frame_interval_s()).ceil().max(0.0) as u32;
-        match self.wait_until_still(lift_frames.saturating_add(LIFT_EXTRA_FRAMES), each_frame, true) {
-            Ok(()) => report.lifted = true,
-            Err(e) => {
-                report.lift_error = Some(format!("during the lift, {e}"));
-                let again = self.rig.arm.stop();
-                self.tell_command(Command::Stop, again.is_ok());
-            }
-        }
-        report.final_position_um = self.rig.arm.position().ok();
-        report
     }
 }
 

@@ -353,3 +353,76 @@ fn dfts_servo_cancel_stops_and_lifts() {
 fn dfts_servo_observer_failure_stops_and_lifts() {
     dfts_in(Kind::ObserverFailure);
 }
+
+/// Trips the rig's stop latch before frame `frame` of `phase` (the STOP button of the UI).
+struct LatchAt {
+    phase: Phase,
+    frame: u64,
+    latch: mm_workflow::StopLatch,
+}
+
+impl Disturbance for LatchAt {
+    fn before_frame(&mut self, phase: Phase, frames_in_phase: u64) {
+        if phase == self.phase && frames_in_phase == self.frame {
+            self.latch.trip("STOP ALL MOTION");
+        }
+    }
+}
+
+#[test]
+fn a_tripped_stop_latch_stops_lifts_and_keeps_everything_still_until_reset() {
+    let mut config = SimConfig::for_scene(Scene::Tissue);
+    config.camera.width_px = 320;
+    config.camera.height_px = 256;
+    let thickness = config.specimen.thickness_um;
+    config.optics.focal_plane_z_um = thickness + 1.0;
+    config.manipulator.start_focus_offset_um = 0.0;
+    let (mut rig, _sim) = sim_rig(config, 7, "tissue", Vec::new()).unwrap();
+    let latch = rig.stop_latch();
+    rig.set_disturbance(Some(Box::new(LatchAt {
+        phase: Phase::Cutting,
+        frame: AT_FRAME,
+        latch: latch.clone(),
+    })));
+    let limits = rig.limits();
+    let dissect = DissectConfig {
+        trial: Some(Trial::Circle),
+        trial_size_um: 16.0,
+        section_thickness_um: thickness,
+        ..DissectConfig::default()
+    };
+    let collect = Collect::default();
+    let mut observers = Observers::default();
+    observers.add(Box::new(collect.clone())).unwrap();
+    let mut run = Run::start(&mut rig, Workflow::Dissect, observers, CancelToken::new());
+    let report = run_dissect(&mut run, &dissect, None).unwrap();
+    run.close();
+    let events = collect.0.lock().unwrap().clone();
+    let Ending::Stopped { cause, reason, .. } = &report.ending else {
+        panic!("completed")
+    };
+    assert_eq!(*cause, AbortCause::Cancelled);
+    assert!(reason.contains("STOP ALL MOTION"), "{reason}");
+    assert_stop_then_lift(&events, limits, "latched cut");
+    assert!(report.truth_final_tip_above_section_um.unwrap() > 0.0);
+    // Latched: a jog and a new workflow move nothing.
+    rig.set_disturbance(None);
+    let jog = rig.jog(mm_core::Vector3::new(5.0, 0.0, 0.0), 10.0);
+    assert!(jog.unwrap_err().to_string().contains("latched"));
+    let collect = Collect::default();
+    let mut observers = Observers::default();
+    observers.add(Box::new(collect.clone())).unwrap();
+    let mut run = Run::start(&mut rig, Workflow::Calibrate, observers, CancelToken::new());
+    let again = mm_workflow::calibrate::run_calibrate(&mut run, &Default::default()).unwrap();
+    run.close();
+    assert!(!again.ending.is_completed(), "a workflow ran on a latched rig");
+    let events = collect.0.lock().unwrap().clone();
+    let moved = commands(&events)
+        .into_iter()
+        .filter(|(requested, _, accepted)| *accepted && *requested != Command::Stop)
+        .count();
+    assert_eq!(moved, 0, "something moved on a latched rig");
+    // A deliberate reset releases it.
+    latch.reset();
+    rig.jog(mm_core::Vector3::new(0.0, 0.0, 5.0), 10.0).unwrap();
+}
