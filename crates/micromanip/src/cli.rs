@@ -67,6 +67,9 @@ pub enum Command {
     /// Embryo injection: track the membrane and the dimple angle per frame (Snake), regress
     /// ln α on the displacement (and radius); frames.csv, regression, plots, overlays, report.
     Deform(DeformArgs),
+    /// Run a workflow over many seeds and summarise: `survey dissect --seeds 1-20`.
+    #[command(subcommand)]
+    Survey(SurveyCommand),
     /// Re-run detection, tracking and the Kalman filter on a run's recording (`--record`) and
     /// report where the estimates differ from the recorded ones; writes report.json and
     /// replay.csv.
@@ -884,4 +887,51 @@ impl From<DimpleFitArg> for DimpleFit {
             DimpleFitArg::Quadratic => DimpleFit::Quadratic,
         }
     }
+}
+
+/// `micromanip survey ...`
+#[derive(Debug, Subcommand)]
+pub enum SurveyCommand {
+    /// The dissection workflow per seed (each seed a run folder `seed_NNNN/`), summarised in
+    /// summary.json, summary.md (per seed: cells, outcomes, path error mean and max, lost-tip
+    /// recoveries, frames lost, time) and summary.svg.
+    Dissect(SurveyDissectArgs),
+}
+
+/// `micromanip survey dissect ...`
+#[derive(Debug, Args)]
+pub struct SurveyDissectArgs {
+    /// Seeds: A-B, or A,B,C, or a mix (1-5,9).
+    #[arg(long)]
+    pub seeds: String,
+    /// Seeds run at once (each on one core).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Simulator scene with a section to cut.
+    #[arg(long, default_value = "tissue")]
+    pub sim: String,
+    /// Simulator config laid over the scene's defaults (e.g. a specimen variety).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The quick preset: 640x512 frames (the CI's size).
+    #[arg(long)]
+    pub quick: bool,
+    /// Follow a trial figure instead of cells: rectangle or circle.
+    #[arg(long, value_enum)]
+    pub trial: Option<TrialArg>,
+    /// Cut at most this many cells per seed.
+    #[arg(long, default_value_t = 3)]
+    pub max_cells: usize,
+    /// Path speed, µm/s.
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    pub speed_um_per_s: f64,
+    /// The path follower.
+    #[arg(long, value_enum, default_value_t = ControllerArg::Mpc)]
+    pub controller: ControllerArg,
+    /// Output folder (must not exist, or be empty, unless --overwrite).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replace an existing output folder (only once the new survey is complete).
+    #[arg(long)]
+    pub overwrite: bool,
 }

@@ -46,6 +46,7 @@ pub mod run_folder;
 pub mod runner;
 pub mod segment_cmd;
 pub mod sim_cmd;
+pub mod survey_cmd;
 pub mod svg_plot;
 pub mod track_cmd;
 
@@ -82,6 +83,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::Dfts(args) => dfts::run(&args),
         cli::Command::Deform(args) => deform_cmd::run(&args),
         cli::Command::Replay(args) => record::run(&args),
+        cli::Command::Survey(cli::SurveyCommand::Dissect(args)) => survey_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
