@@ -19,18 +19,6 @@ struct Errors {
     tracking_mean_um: f64,
 }
 
-fn distance_to_path(path: &[Point2<Um>], p: Point2<Um>) -> f64 {
-    (0..path.len())
-        .map(|i| {
-            let a = path[i];
-            let b = path[(i + 1) % path.len()];
-            let ab = b - a;
-            let t = ((p - a).dot(&ab) / ab.dot(&ab)).clamp(0.0, 1.0);
-            p.distance(&(a + ab * t))
-        })
-        .fold(f64::INFINITY, f64::min)
-}
-
 fn params() -> MpcParams {
     MpcParams {
         horizon: 20,
@@ -54,7 +42,7 @@ fn run(
     let (mut path_sum, mut path_max, mut track_sum) = (0.0, 0.0f64, 0.0);
     for k in 0..2 * lap {
         if k >= lap {
-            let d = distance_to_path(path, x);
+            let d = mm_core::distance_to_polygon(x, path);
             path_sum += d;
             path_max = path_max.max(d);
             track_sum += x.distance(&reference.at(k));

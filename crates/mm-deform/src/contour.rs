@@ -68,23 +68,9 @@ pub fn resample_closed(
     }
 }
 
-/// Distance from `p` to the closed polygon's edges.
-pub fn distance_to_polygon(p: Point2<Px>, polygon: &[Point2<Px>]) -> f64 {
-    let n = polygon.len();
-    (0..n)
-        .map(|i| {
-            let (a, b) = (polygon[i], polygon[(i + 1) % n]);
-            let (ex, ey) = (b.x - a.x, b.y - a.y);
-            let len2 = ex * ex + ey * ey;
-            let t = if len2 > 0.0 {
-                (((p.x - a.x) * ex + (p.y - a.y) * ey) / len2).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            (p.x - a.x - t * ex).hypot(p.y - a.y - t * ey)
-        })
-        .fold(f64::INFINITY, f64::min)
-}
+/// Distance from `p` to the closed polygon's edges (one implementation for the workspace:
+/// `mm_core::distance_to_polygon`).
+pub use mm_core::distance_to_polygon;
 
 /// Mean distance of the `points` to the closed `polygon` (e.g. a snake against the true
 /// membrane), px; NaN for no point.

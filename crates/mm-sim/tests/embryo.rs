@@ -62,18 +62,6 @@ fn segments_cross(a: Point2<Px>, b: Point2<Px>, c: Point2<Px>, d: Point2<Px>) ->
     d1 * d2 < 0.0 && d3 * d4 < 0.0
 }
 
-fn distance_to_polygon(p: Point2<Px>, polygon: &[Point2<Px>]) -> f64 {
-    let n = polygon.len();
-    (0..n)
-        .map(|i| {
-            let (a, b) = (polygon[i], polygon[(i + 1) % n]);
-            let e = b - a;
-            let t = ((p - a).dot(&e) / e.dot(&e)).clamp(0.0, 1.0);
-            (p - (a + e * t)).norm()
-        })
-        .fold(f64::INFINITY, f64::min)
-}
-
 #[test]
 fn same_seed_and_displacement_give_identical_bytes() {
     let (mut a, mut b) = (scene(3), scene(3));
@@ -309,7 +297,7 @@ fn shape_changes_continuously_with_displacement() {
         let worst = now
             .iter()
             .step_by(4)
-            .map(|&p| distance_to_polygon(p, &previous))
+            .map(|&p| mm_core::distance_to_polygon(p, &previous))
             .fold(0.0, f64::max);
         // Up to 1.5 px at first contact, where the straight walls leaving the pipette edges
         // (steeper than the circle) grow out of it; under 1 px once the dimple is formed.

@@ -266,7 +266,7 @@ impl Renderer {
             );
             for y in span.y0.max(area.y0)..span.y1.min(area.y1) {
                 for x in span.x0.max(area.x0)..span.x1.min(area.x1) {
-                    let d = distance_to_segment(x as f64, y as f64, a, b) as f32;
+                    let d = mm_core::distance_to_segment(Point2::new(x as f64, y as f64), a, b) as f32;
                     let slot = &mut self.distance[(y - area.y0) * bw + (x - area.x0)];
                     *slot = slot.min(d);
                 }
@@ -341,19 +341,6 @@ impl Renderer {
             }
         }
     }
-}
-
-/// Distance from pixel centre `(x, y)` to segment `ab`.
-fn distance_to_segment(x: f64, y: f64, a: Point2<Px>, b: Point2<Px>) -> f64 {
-    let (ex, ey) = (b.x - a.x, b.y - a.y);
-    let (px, py) = (x - a.x, y - a.y);
-    let len2 = ex * ex + ey * ey;
-    let t = if len2 > 0.0 {
-        ((px * ex + py * ey) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    (px - t * ex).hypot(py - t * ey)
 }
 
 /// The embryo layer at signed distance `s` from the membrane (negative inside): interior by
