@@ -41,6 +41,7 @@ pub mod error;
 pub mod frame;
 pub mod geometry;
 pub mod labels;
+pub mod raster;
 pub mod transform;
 pub mod units;
 

@@ -67,7 +67,8 @@ pub mod enhance;
 pub mod error;
 pub mod hough;
 pub mod illumination;
-pub mod morphology;
+/// Disk morphology, hole filling and labelling (shared with the segmentation: `mm-vision`'s).
+pub use mm_vision::morphology;
 pub mod pipette;
 pub mod regress;
 pub mod rim;

@@ -4,7 +4,7 @@
 //! turning radii are resolved; its points at integer multiples of `k` are pixel centres.
 
 /// Stand-in for "no site": larger than any squared distance on a grid.
-pub(crate) const FAR: f64 = f64::INFINITY;
+pub(crate) const FAR: f64 = mm_core::raster::FAR;
 
 /// A window of the image sampled every `1 / k` px, starting at pixel `(x0, y0)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -66,94 +66,20 @@ impl Grid {
     }
 }
 
-/// Exact Euclidean distance transform by lower envelopes of parabolas (Felzenszwalb &
-/// Huttenlocher, "Distance transforms of sampled functions", 2012), with reusable buffers.
+/// The distance transform on a [`Grid`] (the transform itself is `mm_core::raster`'s).
 #[derive(Debug, Default)]
-pub(crate) struct DistanceTransform {
-    line_in: Vec<f64>,
-    line_out: Vec<f64>,
-    vertices: Vec<usize>,
-    bounds: Vec<f64>,
-}
+pub(crate) struct DistanceTransform(mm_core::raster::DistanceTransform);
 
 impl DistanceTransform {
     /// Replaces `field` (0 at sites, [`FAR`] elsewhere; row-major `nx × ny`) by the distance, in
     /// pixels, from every grid point to the nearest site; [`FAR`] when there is none. Columns
     /// outside `site_columns` must hold no site (they are skipped in the first pass).
     pub fn distance_px(&mut self, field: &mut [f64], grid: &Grid, site_columns: std::ops::Range<usize>) {
-        self.squared(field, grid.nx, grid.ny, site_columns);
+        self.0.squared(field, grid.nx, grid.ny, site_columns);
         let step = grid.step_px();
         for v in field.iter_mut() {
             *v = v.sqrt() * step;
         }
-    }
-
-    /// Squared distance in grid units, in place.
-    fn squared(&mut self, field: &mut [f64], nx: usize, ny: usize, site_columns: std::ops::Range<usize>) {
-        debug_assert_eq!(field.len(), nx * ny);
-        self.line_in.resize(nx.max(ny), FAR);
-        self.line_out.resize(nx.max(ny), FAR);
-        for x in site_columns.start..site_columns.end.min(nx) {
-            for y in 0..ny {
-                self.line_in[y] = field[y * nx + x];
-            }
-            lower_envelope(
-                &self.line_in[..ny],
-                &mut self.line_out[..ny],
-                &mut self.vertices,
-                &mut self.bounds,
-            );
-            for y in 0..ny {
-                field[y * nx + x] = self.line_out[y];
-            }
-        }
-        for row in field.chunks_exact_mut(nx) {
-            self.line_in[..nx].copy_from_slice(row);
-            lower_envelope(&self.line_in[..nx], row, &mut self.vertices, &mut self.bounds);
-        }
-    }
-}
-
-/// `out[q] = min_p (q − p)² + f[p]` over the finite `f[p]` (1-D step of the transform).
-fn lower_envelope(f: &[f64], out: &mut [f64], vertices: &mut Vec<usize>, bounds: &mut Vec<f64>) {
-    vertices.clear();
-    bounds.clear();
-    for (q, &fq) in f.iter().enumerate() {
-        if !fq.is_finite() {
-            continue;
-        }
-        let qf = q as f64;
-        loop {
-            let Some(&p) = vertices.last() else {
-                vertices.push(q);
-                bounds.push(f64::NEG_INFINITY);
-                break;
-            };
-            let pf = p as f64;
-            // Where the parabola rooted at q overtakes the one rooted at p.
-            let s = ((fq + qf * qf) - (f[p] + pf * pf)) / (2.0 * (qf - pf));
-            if bounds.last().is_some_and(|&b| s <= b) {
-                vertices.pop();
-                bounds.pop();
-            } else {
-                vertices.push(q);
-                bounds.push(s);
-                break;
-            }
-        }
-    }
-    if vertices.is_empty() {
-        out.fill(FAR);
-        return;
-    }
-    let mut k = 0;
-    for (q, o) in out.iter_mut().enumerate() {
-        let qf = q as f64;
-        while k + 1 < vertices.len() && bounds[k + 1] < qf {
-            k += 1;
-        }
-        let p = vertices[k] as f64;
-        *o = (qf - p) * (qf - p) + f[vertices[k]];
     }
 }
 

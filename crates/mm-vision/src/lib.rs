@@ -66,6 +66,7 @@ pub mod harris;
 pub mod integral;
 pub mod kalman;
 pub mod matching;
+pub mod morphology;
 pub mod motion_cue;
 pub mod pyramid;
 pub mod segment;

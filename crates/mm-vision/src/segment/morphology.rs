@@ -1,68 +1,29 @@
-//! Binary morphology and labelling on row-major `bool` masks: exact Euclidean distance
-//! transform, connected components, hole filling, openings and small-object removal.
-//! Connectivity is 4 (edge neighbours) throughout.
+//! Binary morphology and labelling on row-major `bool` masks, for the segmentation: exact
+//! Euclidean distance transform, connected components, hole filling, openings and small-object
+//! removal, on the shared `mm_core::raster` transform and `crate::morphology`. Connectivity is 4
+//! (edge neighbours) throughout.
 
-/// Squared distance standing in for "no background pixel on this line".
+use crate::morphology::Morphology;
+
+/// Distance reported where a mask has no background pixel at all.
 const FAR: f64 = 1e20;
 
-/// 1-D squared Euclidean distance transform of `f` (0 on background, [`FAR`] elsewhere) by the
-/// lower envelope of parabolas (Felzenszwalb & Huttenlocher, "Distance transforms of sampled
-/// functions", *Theory Comput.* 8:415, 2012). `v`, `z` are scratch buffers of at least `f.len()` and `f.len() + 1`.
-fn edt_1d(f: &[f64], out: &mut [f64], v: &mut [usize], z: &mut [f64]) {
-    let n = f.len();
-    let intersection = |q: usize, p: usize| {
-        ((f[q] + (q * q) as f64) - (f[p] + (p * p) as f64)) / (2.0 * (q as f64 - p as f64))
-    };
-    let mut k = 0usize;
-    v[0] = 0;
-    z[0] = f64::NEG_INFINITY;
-    z[1] = f64::INFINITY;
-    for q in 1..n {
-        let mut s = intersection(q, v[k]);
-        // z[0] = −∞, so the loop stops at k = 0 at the latest.
-        while s <= z[k] {
-            k -= 1;
-            s = intersection(q, v[k]);
-        }
-        k += 1;
-        v[k] = q;
-        z[k] = s;
-        z[k + 1] = f64::INFINITY;
-    }
-    k = 0;
-    for (q, o) in out.iter_mut().enumerate().take(n) {
-        while z[k + 1] < q as f64 {
-            k += 1;
-        }
-        let d = q as f64 - v[k] as f64;
-        *o = d * d + f[v[k]];
-    }
-}
-
 /// Euclidean distance from every `true` pixel of `mask` to the nearest `false` pixel (0 on
-/// `false` pixels). Pixels beyond the image are not background, as in SciPy's
-/// `distance_transform_edt`; a mask without any `false` pixel gets large finite distances.
+/// `false` pixels), by `mm_core::raster`'s transform. Pixels beyond the image are not
+/// background, as in SciPy's `distance_transform_edt`; a mask without any `false` pixel gets
+/// large finite distances.
 pub(super) fn distance_transform(mask: &[bool], width: usize) -> Vec<f32> {
     let height = mask.len() / width;
-    let mut sq: Vec<f64> = mask.iter().map(|&m| if m { FAR } else { 0.0 }).collect();
-    let longest = width.max(height);
-    let (mut f, mut out) = (vec![0.0f64; longest], vec![0.0f64; longest]);
-    let (mut v, mut z) = (vec![0usize; longest], vec![0.0f64; longest + 1]);
-    for x in 0..width {
-        for y in 0..height {
-            f[y] = sq[y * width + x];
-        }
-        edt_1d(&f[..height], &mut out[..height], &mut v, &mut z);
-        for y in 0..height {
-            sq[y * width + x] = out[y];
-        }
-    }
-    for row in sq.chunks_exact_mut(width) {
-        f[..width].copy_from_slice(row);
-        edt_1d(&f[..width], &mut out[..width], &mut v, &mut z);
-        row.copy_from_slice(&out[..width]);
-    }
+    let mut sq: Vec<f64> = mask
+        .iter()
+        .map(|&m| if m { mm_core::raster::FAR } else { 0.0 })
+        .collect();
+    mm_core::raster::DistanceTransform::default().squared(&mut sq, width, height, 0..width);
     sq.iter().map(|d| d.min(FAR).sqrt() as f32).collect()
+}
+
+fn as_u8(mask: &[bool]) -> Vec<u8> {
+    mask.iter().map(|&m| u8::from(m)).collect()
 }
 
 /// The 4 neighbours of pixel `i` that lie inside a `width × height` image.
@@ -82,27 +43,9 @@ pub(super) fn neighbours4(i: usize, width: usize, height: usize) -> impl Iterato
 /// Connected components of `mask`: labels `1..=count` in raster order of first pixel, 0 off the
 /// mask. Returns the labels and `count`.
 pub(super) fn label_components(mask: &[bool], width: usize) -> (Vec<u32>, u32) {
-    let height = mask.len() / width;
-    let mut labels = vec![0u32; mask.len()];
-    let mut count = 0u32;
-    let mut stack = Vec::new();
-    for start in 0..mask.len() {
-        if !mask[start] || labels[start] != 0 {
-            continue;
-        }
-        count += 1;
-        labels[start] = count;
-        stack.push(start);
-        while let Some(i) = stack.pop() {
-            for j in neighbours4(i, width, height) {
-                if mask[j] && labels[j] == 0 {
-                    labels[j] = count;
-                    stack.push(j);
-                }
-            }
-        }
-    }
-    (labels, count)
+    let mut morphology = Morphology::new();
+    let count = morphology.label(&as_u8(mask), width);
+    (morphology.labels().to_vec(), count)
 }
 
 /// Pixel count of every label `0..=max` (index = label).
@@ -116,27 +59,10 @@ pub(super) fn label_areas(labels: &[u32], max: u32) -> Vec<usize> {
 
 /// Sets to `true` every `false` region that does not reach the image border.
 pub(super) fn fill_holes(mask: &mut [bool], width: usize) {
-    let height = mask.len() / width;
-    let mut outside = vec![false; mask.len()];
-    let mut stack: Vec<usize> = (0..mask.len())
-        .filter(|&i| {
-            let (x, y) = (i % width, i / width);
-            (x == 0 || y == 0 || x + 1 == width || y + 1 == height) && !mask[i]
-        })
-        .collect();
-    for &i in &stack {
-        outside[i] = true;
-    }
-    while let Some(i) = stack.pop() {
-        for j in neighbours4(i, width, height) {
-            if !mask[j] && !outside[j] {
-                outside[j] = true;
-                stack.push(j);
-            }
-        }
-    }
-    for (m, &o) in mask.iter_mut().zip(&outside) {
-        *m = !o;
+    let mut m = as_u8(mask);
+    Morphology::new().fill_holes(&mut m, width);
+    for (b, &v) in mask.iter_mut().zip(&m) {
+        *b = v != 0;
     }
 }
 
@@ -159,33 +85,9 @@ pub(super) fn cross_step(mask: &[bool], width: usize, grow: bool) -> Vec<bool> {
 /// `radius`; radius 1 is the 3×3 cross, as scikit-image's `disk(1)`): erosion then dilation.
 /// Radius 0 leaves the mask as it is.
 pub(super) fn open_disk(mask: &[bool], width: usize, radius: u32) -> Vec<bool> {
-    if radius == 0 {
-        return mask.to_vec();
-    }
-    let r = radius as i64;
-    let offsets: Vec<(i64, i64)> = (-r..=r)
-        .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
-        .filter(|&(dx, dy)| dx * dx + dy * dy <= r * r)
-        .collect();
-    let height = mask.len() / width;
-    let (w, h) = (width as i64, height as i64);
-    let inside = |x: i64, y: i64| x >= 0 && y >= 0 && x < w && y < h;
-    let eroded: Vec<bool> = (0..mask.len())
-        .map(|i| {
-            let (x, y) = ((i % width) as i64, (i / width) as i64);
-            offsets
-                .iter()
-                .all(|&(dx, dy)| !inside(x + dx, y + dy) || mask[((y + dy) * w + x + dx) as usize])
-        })
-        .collect();
-    (0..mask.len())
-        .map(|i| {
-            let (x, y) = ((i % width) as i64, (i / width) as i64);
-            offsets
-                .iter()
-                .any(|&(dx, dy)| inside(x + dx, y + dy) && eroded[((y + dy) * w + x + dx) as usize])
-        })
-        .collect()
+    let mut m = as_u8(mask);
+    Morphology::new().open(&mut m, width, radius);
+    m.iter().map(|&v| v != 0).collect()
 }
 
 /// Removes (sets `false`) the connected components of `mask` with fewer than `min_area` pixels.

@@ -1,9 +1,9 @@
 //! Binary morphology on row-major `u8` masks (0 background, 1 foreground) with reusable
 //! buffers: erosion, dilation, opening and closing by a Euclidean disk, hole filling and
-//! 4-connected components.
+//! 4-connected components. The segmentation (`segment`) and the embryo tracker (`mm-deform`)
+//! both use it; the distance transform is `mm_core::raster`'s.
 //!
-//! mm-vision has the same operations for its segmentation, but private and allocating, with
-//! the disk scanned per pixel (`O(r²)`); imageproc's allocate their results. Here a disk of
+//! A disk of
 //! radius `r` (`dx² + dy² ≤ r²`, as scikit-image's `disk(r)`) is decomposed into the chords of
 //! its rows: a pixel survives erosion when, in each row `y + dy`, its horizontal distance to
 //! the nearest background pixel exceeds the chord half-length `⌊√(r² − dy²)⌋`. One pass per row
