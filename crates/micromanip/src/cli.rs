@@ -292,8 +292,8 @@ pub struct TrackArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Simulator tool motion: line, square, circle, still, steps.
-    #[arg(long, default_value = "square")]
-    pub motion: String,
+    #[arg(long, value_enum, default_value_t = MotionArg::Square)]
+    pub motion: MotionArg,
     /// Simulator frames to run.
     #[arg(long, default_value_t = 300)]
     pub count: u64,
@@ -390,8 +390,8 @@ pub struct SegmentArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// What to segment: cells (whole cells of a 40x H&E section) or nuclei.
-    #[arg(long, default_value = "cells")]
-    pub target: String,
+    #[arg(long, value_enum, default_value_t = TargetArg::Cells)]
+    pub target: TargetArg,
     /// Cells: the image's pixel size, µm (default: the simulator's 40x, 0.203).
     #[arg(long, allow_negative_numbers = true)]
     pub um_per_px: Option<f64>,
@@ -525,8 +525,8 @@ pub struct DetectTipArgs {
     /// geometric: segment the whole tool and take its far end (works on one image, also on
     /// transparent glass pipettes); template: best NCC match of --template (its centre is the
     /// tip); motion-cue: DFTS frame difference + Harris between --previous and --image.
-    #[arg(long, default_value = "geometric")]
-    pub method: String,
+    #[arg(long, value_enum, default_value_t = DetectorArg::Geometric)]
+    pub method: DetectorArg,
     /// Tip template for --method template.
     #[arg(long)]
     pub template: Option<PathBuf>,
@@ -535,8 +535,8 @@ pub struct DetectTipArgs {
     pub previous: Option<PathBuf>,
     /// The tool, for the geometric detector: steel (an opaque needle) or glass (a transparent
     /// pipette, whose apex is faint near focus).
-    #[arg(long, default_value = "steel")]
-    pub tool: String,
+    #[arg(long, value_enum, default_value_t = ToolArg::Steel)]
+    pub tool: ToolArg,
 }
 
 /// Options shared by every simulator command.
@@ -586,8 +586,8 @@ pub enum SimCommand {
         #[command(flatten)]
         scene: SceneArgs,
         /// Tool motion: line, square, circle, still, steps.
-        #[arg(long, default_value = "square")]
-        motion: String,
+        #[arg(long, value_enum, default_value_t = MotionArg::Square)]
+        motion: MotionArg,
         /// Number of frames.
         #[arg(long, default_value_t = 300)]
         frames: u64,
@@ -934,4 +934,41 @@ pub struct SurveyDissectArgs {
     /// Replace an existing output folder (only once the new survey is complete).
     #[arg(long)]
     pub overwrite: bool,
+}
+
+/// What `segment` finds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum TargetArg {
+    /// Whole cells of a 40x H&E section.
+    Cells,
+    /// Nuclei.
+    Nuclei,
+}
+
+/// A scripted tool motion.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum MotionArg {
+    /// Back and forth along the robot's x axis.
+    Line,
+    /// Around a square.
+    Square,
+    /// Around a circle.
+    Circle,
+    /// No motion.
+    Still,
+    /// Settled moves to the points of a grid.
+    Steps,
+}
+
+impl From<MotionArg> for mm_rig::script::MotionKind {
+    fn from(a: MotionArg) -> Self {
+        use mm_rig::script::MotionKind;
+        match a {
+            MotionArg::Line => MotionKind::Line,
+            MotionArg::Square => MotionKind::Square,
+            MotionArg::Circle => MotionKind::Circle,
+            MotionArg::Still => MotionKind::Still,
+            MotionArg::Steps => MotionKind::Steps,
+        }
+    }
 }

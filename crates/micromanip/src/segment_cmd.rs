@@ -6,7 +6,7 @@ use mm_vision::segment::{
     score_masks, segment, CellParams, NucleusParams, SegmentParams, CELL_DIAMETER_40X_UM, SIM_40X_UM_PER_PX,
 };
 
-use crate::cli::{ScoreMasksArgs, SegmentArgs};
+use crate::cli::{ScoreMasksArgs, SegmentArgs, TargetArg};
 use crate::input::{read_frame, read_labels};
 use crate::output::{check_file, write_labels_png};
 
@@ -18,8 +18,8 @@ fn params(args: &SegmentArgs) -> Result<SegmentParams> {
             other => Ok(other),
         }
     };
-    let params = match args.target.as_str() {
-        "cells" => {
+    let params = match args.target {
+        TargetArg::Cells => {
             let um_per_px = positive("--um-per-px", args.um_per_px)?;
             let diameter = positive("--cell-diameter-um", args.cell_diameter_um)?;
             match (um_per_px, diameter) {
@@ -30,14 +30,13 @@ fn params(args: &SegmentArgs) -> Result<SegmentParams> {
                 )),
             }
         }
-        "nuclei" => {
+        TargetArg::Nuclei => {
             let radius = positive("--nucleus-radius-px", args.nucleus_radius_px)?;
             SegmentParams::Nuclei(NucleusParams {
                 nucleus_radius_px: radius,
                 ..NucleusParams::default()
             })
         }
-        other => bail!("--target {other:?} is not a segmentation target; choose cells or nuclei"),
     };
     params.validate().context("segmentation parameters")?;
     Ok(params)

@@ -54,12 +54,7 @@ pub fn run(command: SimCommand) -> Result<()> {
             out,
             overwrite,
         } => {
-            let kind = MotionKind::from_name(&motion).with_context(|| {
-                format!(
-                    "--motion {motion:?} is not a motion; choose one of {}",
-                    MotionKind::ALL.map(MotionKind::name).join(", ")
-                )
-            })?;
+            let kind: MotionKind = motion.into();
             let options = RecordOptions {
                 kind,
                 frames,

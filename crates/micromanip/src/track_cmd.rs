@@ -108,13 +108,7 @@ pub fn run(args: &TrackArgs) -> Result<()> {
             (report, folder, summary)
         }
         (None, Some(scene)) => {
-            let kind = MotionKind::from_name(&args.motion).with_context(|| {
-                format!(
-                    "--motion {:?} is not a motion; choose one of {}",
-                    args.motion,
-                    MotionKind::ALL.map(MotionKind::name).join(", ")
-                )
-            })?;
+            let kind: MotionKind = args.motion.into();
             let scene_args = SceneArgs {
                 scene: scene.clone(),
                 seed: args.seed,

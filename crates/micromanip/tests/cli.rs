@@ -170,7 +170,7 @@ fn record_refuses_to_overwrite_and_checks_its_arguments() {
     let empty = dir.path().join("new");
     let e = empty.to_str().unwrap();
     for (args, needle) in [
-        (vec!["--motion", "zigzag"], "--motion \"zigzag\""),
+        (vec!["--motion", "zigzag"], "'zigzag' for '--motion"),
         (vec!["--frames", "0"], "--frames"),
         (vec!["--size-um", "-3"], "--size-um"),
         (vec!["--speed-um-per-s", "NaN"], "--speed-um-per-s"),
@@ -266,7 +266,7 @@ fn detect_tip_finds_the_rendered_needle_and_explains_bad_input() {
         "psychic",
     ]);
     assert!(
-        stderr(&o).contains("\"psychic\" is not a detection method"),
+        !o.status.success() && stderr(&o).contains("'psychic' for '--method"),
         "{}",
         stderr(&o)
     );

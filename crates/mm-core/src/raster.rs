@@ -87,7 +87,6 @@ fn lower_envelope(f: &[f64], out: &mut [f64], vertices: &mut Vec<usize>, bounds:
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -105,7 +104,7 @@ mod tests {
             for x in 0..nx {
                 let brute = sites
                     .iter()
-                    .map(|&(sx, sy)| ((x as f64 - sx as f64).powi(2) + (y as f64 - sy as f64).powi(2)))
+                    .map(|&(sx, sy)| (x as f64 - sx as f64).powi(2) + (y as f64 - sy as f64).powi(2))
                     .fold(f64::INFINITY, f64::min);
                 assert_eq!(field[y * nx + x], brute, "({x}, {y})");
             }
