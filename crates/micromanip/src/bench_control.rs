@@ -9,7 +9,6 @@
 //! `‖x_{k+1} − r_{k+1}‖` over the warm-up pass, as the baseline reports it.
 
 use crate::bench_cmd::read_manifest;
-use std::fs;
 use std::hint::black_box;
 use std::path::Path;
 use std::time::Duration;
@@ -82,15 +81,18 @@ fn load(dir: &Path) -> Result<Problem> {
     };
     let file = m["file"].as_str().unwrap_or("mpc_ref.csv");
     let ref_path = dir.join(file);
-    let csv = fs::read_to_string(&ref_path).with_context(|| format!("cannot read {}", ref_path.display()))?;
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_path(&ref_path)
+        .with_context(|| format!("cannot read {}", ref_path.display()))?;
     let mut reference = Vec::new();
-    for (row, line) in csv.lines().enumerate().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
+    for record in reader.records() {
+        let record = record.with_context(|| format!("cannot read {}", ref_path.display()))?;
+        let line = record.position().map_or(0, csv::Position::line);
         let value = |i: usize| -> Result<f64> {
-            f.get(i).and_then(|v| v.trim().parse().ok()).with_context(|| {
+            record.get(i).and_then(|v| v.parse().ok()).with_context(|| {
                 format!(
-                    "line {}: column {} is not a number: {}",
-                    row + 1,
+                    "line {line}: column {} is not a number: {}",
                     i + 1,
                     ref_path.display()
                 )

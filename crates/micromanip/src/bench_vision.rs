@@ -335,25 +335,30 @@ fn read_kalman_measurements(path: &Path) -> Result<Vec<Point2<Px>>> {
 
 /// The named columns of every row of a small comma-separated file with a header line.
 fn read_csv(path: &Path, columns: &[&str]) -> Result<Vec<Vec<String>>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_path(path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let header = reader
+        .headers()
+        .with_context(|| format!("cannot read the header of {}", path.display()))?;
     let mut indices = Vec::with_capacity(columns.len());
     for column in columns {
-        let Some(index) = header.iter().position(|h| h.trim() == *column) else {
+        let Some(index) = header.iter().position(|h| h == *column) else {
             bail!("no column {column:?} in the header of {}", path.display());
         };
         indices.push(index);
     }
     let mut rows = Vec::new();
-    for (line_index, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let fields: Vec<&str> = line.split(',').collect();
+    for record in reader.records() {
+        let record = record.with_context(|| format!("cannot read {}", path.display()))?;
+        let line = record.position().map_or(0, csv::Position::line);
         let mut row = Vec::with_capacity(indices.len());
         for &index in &indices {
-            let Some(field) = fields.get(index) else {
-                bail!("line {} has too few fields: {}", line_index + 2, path.display());
+            let Some(field) = record.get(index) else {
+                bail!("line {line} has too few fields: {}", path.display());
             };
-            row.push(field.trim().to_string());
+            row.push(field.to_string());
         }
         rows.push(row);
     }

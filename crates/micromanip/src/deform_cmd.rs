@@ -80,21 +80,26 @@ enum Source {
 }
 
 fn read_displacements(path: &Path) -> Result<Vec<f64>> {
-    let text = fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .comment(Some(b'#'))
+        .trim(csv::Trim::All)
+        .from_path(path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
     let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
+    for (i, record) in reader.records().enumerate() {
+        let record = record.with_context(|| format!("cannot read {}", path.display()))?;
+        let line = record.position().map_or(i as u64 + 1, csv::Position::line);
+        let Some(last) = record.iter().last() else {
             continue;
-        }
-        let last = line.rsplit(',').next().unwrap_or(line).trim();
+        };
         match last.parse::<f64>() {
             Ok(d) if d.is_finite() => out.push(d),
             _ if out.is_empty() && i == 0 => {} // a header
             _ => bail!(
-                "{} line {}: {last:?} is not a displacement in µm",
-                path.display(),
-                i + 1
+                "{} line {line}: {last:?} is not a displacement in µm",
+                path.display()
             ),
         }
     }

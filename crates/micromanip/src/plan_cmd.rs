@@ -10,7 +10,6 @@
 //! point, in cutting order), `refused.csv` and `overlay.png` (the paths drawn on the image).
 
 use std::fs;
-use std::io::Write;
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
@@ -19,6 +18,7 @@ use mm_core::{Frame, Point2, Px};
 use mm_plan::{
     plan, plan_manual, verify_plan, well_separated_cells, Plan, PlanError, PlanParams, Refusal, Selection,
 };
+use serde::{Deserialize, Serialize};
 use serde_json::json;
 
 use crate::cli::PlanArgs;
@@ -51,52 +51,75 @@ fn selection(args: &PlanArgs) -> Result<Option<Selection>> {
     Ok(args.all.then_some(Selection::All))
 }
 
-/// Reads `outline,x_px,y_px` rows into outlines by id, in first-appearance order.
+/// One clicked point of `--clicks`.
+#[derive(Debug, Deserialize)]
+struct Click {
+    outline: String,
+    x_px: String,
+    y_px: String,
+}
+
+/// Reads `outline,x_px,y_px` rows (any column order, other columns ignored) into outlines by
+/// id, in first-appearance order.
 fn read_clicks(path: &Path) -> Result<Vec<(u32, Vec<Point2<Px>>)>> {
-    let text = fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let header: Vec<String> = lines
-        .next()
-        .map(|(_, l)| l.split(',').map(|h| h.trim().to_owned()).collect())
-        .unwrap_or_default();
-    let column = |name: &str| {
-        header.iter().position(|h| h == name).with_context(|| {
-            format!(
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_path(path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let headers = reader
+        .headers()
+        .with_context(|| format!("cannot read the header of {}", path.display()))?
+        .clone();
+    for name in ["outline", "x_px", "y_px"] {
+        if !headers.iter().any(|h| h == name) {
+            bail!(
                 "no column {name} (expected the header outline,x_px,y_px): {}",
                 path.display()
-            )
-        })
-    };
-    let (co, cx, cy) = (column("outline")?, column("x_px")?, column("y_px")?);
+            );
+        }
+    }
     let mut outlines: Vec<(u32, Vec<Point2<Px>>)> = Vec::new();
-    for (row, line) in lines {
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        let field = |c: usize| fields.get(c).copied().unwrap_or_default();
-        let bad = |what: &str| format!("line {}: {what}: {}", row + 1, path.display());
-        let id: u32 = field(co)
-            .parse()
-            .ok()
-            .filter(|&i| i > 0)
-            .with_context(|| bad("outline must be a positive integer id"))?;
-        let x: f64 = field(cx)
-            .parse()
-            .ok()
-            .filter(|v: &f64| v.is_finite())
-            .with_context(|| bad("x_px is not a number"))?;
-        let y: f64 = field(cy)
-            .parse()
-            .ok()
-            .filter(|v: &f64| v.is_finite())
-            .with_context(|| bad("y_px is not a number"))?;
+    for record in reader.records() {
+        let record = record.with_context(|| format!("cannot read {}", path.display()))?;
+        let line = record.position().map_or(0, csv::Position::line);
+        let bad = |what: &str| format!("line {line}: {what}: {}", path.display());
+        let click: Click = record
+            .deserialize(Some(&headers))
+            .map_err(|e| anyhow::anyhow!(bad(&e.to_string())))?;
+        let id: u32 = click.outline.parse().ok().filter(|&i| i > 0).with_context(|| {
+            bad(&format!(
+                "outline {:?} is not a positive integer id",
+                click.outline
+            ))
+        })?;
+        let coordinate = |text: &str, name: &str| {
+            text.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .with_context(|| bad(&format!("{name} {text:?} is not a number")))
+        };
+        let p = Point2::new(coordinate(&click.x_px, "x_px")?, coordinate(&click.y_px, "y_px")?);
         match outlines.iter_mut().find(|(i, _)| *i == id) {
-            Some((_, points)) => points.push(Point2::new(x, y)),
-            None => outlines.push((id, vec![Point2::new(x, y)])),
+            Some((_, points)) => points.push(p),
+            None => outlines.push((id, vec![p])),
         }
     }
     if outlines.is_empty() {
         bail!("no clicked points: {}", path.display());
     }
     Ok(outlines)
+}
+
+/// One row of `paths.csv`.
+#[derive(Serialize)]
+struct PathRow {
+    order: usize,
+    cell: u32,
+    point: usize,
+    x_px: f64,
+    y_px: f64,
+    x_um: Option<f64>,
+    y_um: Option<f64>,
 }
 
 /// Runs `plan`.
@@ -190,34 +213,38 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         .with_context(|| format!("cannot write {}", plan_path.display()))?;
 
     let csv_path = args.out.join("paths.csv");
-    let mut csv = std::io::BufWriter::new(
-        fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?,
-    );
-    writeln!(csv, "order,cell,point,x_px,y_px,x_um,y_um")?;
+    let cannot = |path: &Path| format!("cannot write {}", path.display());
+    let mut csv = csv::Writer::from_path(&csv_path).with_context(|| cannot(&csv_path))?;
     for (order, cut) in plan.cuts.iter().enumerate() {
         let um = robot.as_ref().map(|r| &r.cuts[order].points);
         for (i, p) in cut.points.iter().enumerate() {
-            let (xu, yu) = um
-                .and_then(|pts| pts.get(i))
-                .map_or((String::new(), String::new()), |q| {
-                    (format!("{:.4}", q.x), format!("{:.4}", q.y))
-                });
-            writeln!(csv, "{order},{},{i},{:.4},{:.4},{xu},{yu}", cut.cell, p.x, p.y)?;
+            let q = um.and_then(|pts| pts.get(i));
+            csv.serialize(PathRow {
+                order,
+                cell: cut.cell,
+                point: i,
+                x_px: p.x,
+                y_px: p.y,
+                x_um: q.map(|q| q.x),
+                y_um: q.map(|q| q.y),
+            })
+            .with_context(|| cannot(&csv_path))?;
         }
     }
-    csv.flush()
-        .with_context(|| format!("cannot write {}", csv_path.display()))?;
+    csv.flush().with_context(|| cannot(&csv_path))?;
 
     let refused_path = args.out.join("refused.csv");
-    let mut refused = String::from("cell,reason\n");
+    let mut refused = csv::Writer::from_path(&refused_path).with_context(|| cannot(&refused_path))?;
+    // The header even when nothing was refused.
+    refused
+        .write_record(["cell", "reason"])
+        .with_context(|| cannot(&refused_path))?;
     for r in &plan.refused {
-        refused.push_str(&format!(
-            "{},\"{}\"\n",
-            r.cell,
-            r.reason.to_string().replace('"', "'")
-        ));
+        refused
+            .write_record([r.cell.to_string(), r.reason.to_string()])
+            .with_context(|| cannot(&refused_path))?;
     }
-    fs::write(&refused_path, refused).with_context(|| format!("cannot write {}", refused_path.display()))?;
+    refused.flush().with_context(|| cannot(&refused_path))?;
 
     write_png(&overlay(&image, &plan)?, &args.out.join("overlay.png"))?;
     eprintln!(

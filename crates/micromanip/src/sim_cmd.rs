@@ -1,7 +1,6 @@
 //! `micromanip sim config|render|record`.
 
 use std::fs;
-use std::io::Write;
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
@@ -17,6 +16,19 @@ use crate::output::{check_file, prepare_dir, write_labels_png, write_png};
 const DEFAULT_MOTION_SHARE_OF_VIEW: f64 = 0.4;
 /// Frames between progress lines.
 const PROGRESS_EVERY: u64 = 50;
+
+/// One row of `truth.csv`: the simulator's true tip at a frame.
+#[derive(serde::Serialize)]
+struct TruthRow {
+    frame: u64,
+    time_s: f64,
+    tip_x_px: f64,
+    tip_y_px: f64,
+    tip_x_um: f64,
+    tip_y_um: f64,
+    tip_z_um: f64,
+    focus_offset_um: f64,
+}
 
 /// The scene and configuration named by the arguments, validated.
 pub fn load_config(args: &SceneArgs) -> Result<(Scene, SimConfig)> {
@@ -177,13 +189,8 @@ pub fn record(args: &SceneArgs, options: &RecordOptions, out: &Path, overwrite: 
     let mut script = MotionScript::new(plan, arm.position()?);
 
     let csv_path = out.join("truth.csv");
-    let mut csv = std::io::BufWriter::new(
-        fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?,
-    );
-    writeln!(
-        csv,
-        "frame,time_s,tip_x_px,tip_y_px,tip_x_um,tip_y_um,tip_z_um,focus_offset_um"
-    )?;
+    let cannot = || format!("cannot write {}", csv_path.display());
+    let mut csv = csv::Writer::from_path(&csv_path).with_context(cannot)?;
     let mut frame = Frame::new(1, 1, PixelFormat::Gray8)?;
     for index in 0..options.frames {
         let status = arm.status()?;
@@ -196,24 +203,22 @@ pub fn record(args: &SceneArgs, options: &RecordOptions, out: &Path, overwrite: 
         let t = truth
             .last_frame_tip()
             .context("the simulator returned no ground truth")?;
-        writeln!(
-            csv,
-            "{},{:.6},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
-            index,
-            t.time.as_secs_f64(),
-            t.tip_px.x,
-            t.tip_px.y,
-            t.tip_robot_um.x,
-            t.tip_robot_um.y,
-            t.tip_robot_um.z,
-            t.focus_offset_um
-        )?;
+        csv.serialize(TruthRow {
+            frame: index,
+            time_s: t.time.as_secs_f64(),
+            tip_x_px: t.tip_px.x,
+            tip_y_px: t.tip_px.y,
+            tip_x_um: t.tip_robot_um.x,
+            tip_y_um: t.tip_robot_um.y,
+            tip_z_um: t.tip_robot_um.z,
+            focus_offset_um: t.focus_offset_um,
+        })
+        .with_context(cannot)?;
         if (index + 1) % PROGRESS_EVERY == 0 || index + 1 == options.frames {
             eprintln!("recorded {}/{} frames", index + 1, options.frames);
         }
     }
-    csv.flush()
-        .with_context(|| format!("cannot write {}", csv_path.display()))?;
+    csv.flush().with_context(cannot)?;
 
     let labels = truth.labels();
     if !labels.is_empty() {

@@ -307,7 +307,7 @@ fn manual_clicks_become_a_closed_path_around_them() {
     ]);
     assert!(!o.status.success());
     assert!(
-        stderr(&o).contains("x_px is not a number") && stderr(&o).contains("bad.csv"),
+        stderr(&o).contains("line 2: x_px \"nan\" is not a number") && stderr(&o).contains("bad.csv"),
         "{}",
         stderr(&o)
     );
