@@ -91,7 +91,7 @@ fn read_displacements(path: &Path) -> Result<Vec<f64>> {
     for (i, record) in reader.records().enumerate() {
         let record = record.with_context(|| format!("cannot read {}", path.display()))?;
         let line = record.position().map_or(i as u64 + 1, csv::Position::line);
-        let Some(last) = record.iter().last() else {
+        let Some(last) = record.iter().next_back() else {
             continue;
         };
         match last.parse::<f64>() {
