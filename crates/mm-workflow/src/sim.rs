@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use mm_core::{Frame, LabelImage, PixelFormat};
-use mm_rig::{Camera, CameraFormat, RigError, RigErrorKind};
+use mm_rig::{Camera, CameraFormat, Focus, Manipulator, MotionLimits, RigError, RigErrorKind};
 use mm_sim::embryo::{EmbryoConfig, EmbryoScene};
 use mm_sim::{GroundTruth, Outcome, SimCamera, SimConfig, SimError, SimFocus, SimManipulator, Simulator};
 use serde::{Deserialize, Serialize};
@@ -122,7 +122,6 @@ impl Disturbance for SimDisturbance {
             match s.action {
                 SimAction::Fault(kind) => self.truth.inject_manipulator_fault(kind),
                 SimAction::Defocus(dz) => {
-                    use mm_rig::Focus;
                     // Outside the drive's range the bump is lost; the simulator says nothing.
                     if let Ok(z) = self.focus.z_um() {
                         let _ = self.focus.move_z_to(z + dz);
@@ -142,6 +141,64 @@ pub fn sim_rig(
     scene: &str,
     schedule: Vec<Scheduled>,
 ) -> Result<(SimRig, Simulator), SimRigError> {
+    sim_rig_as(config, seed, scene, schedule)
+}
+
+/// As [`sim_rig`], with the simulator's devices converted into the caller's device types
+/// (`From`), so a program that chooses its devices at start-up from a closed enum runs the
+/// simulator through the same `Rig<C, M, F>` type as a real rig.
+pub fn sim_rig_as<C, M, F>(
+    config: SimConfig,
+    seed: u64,
+    scene: &str,
+    schedule: Vec<Scheduled>,
+) -> Result<(Rig<C, M, F>, Simulator), SimRigError>
+where
+    C: Camera + From<SimCamera>,
+    M: Manipulator + From<SimManipulator>,
+    F: Focus + From<SimFocus>,
+{
+    sim_rig_with(config, seed, scene, schedule, None, |sim| SimDevices {
+        camera: C::from(sim.camera()),
+        manipulator: M::from(sim.manipulator()),
+        focus: Some(F::from(sim.focus())),
+        pace: None,
+    })
+}
+
+/// The devices of a rig built around a simulator by [`sim_rig_with`].
+pub struct SimDevices<C, M, F> {
+    /// The camera (the simulator's, or one that renders its world).
+    pub camera: C,
+    /// The manipulator (the simulator's, or a driver whose position the world follows).
+    pub manipulator: M,
+    /// The focus drive.
+    pub focus: Option<F>,
+    /// How time passes while the run waits without frames; `None`: the simulator's time.
+    pub pace: Option<Box<dyn Pace>>,
+}
+
+impl<C, M, F> std::fmt::Debug for SimDevices<C, M, F> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SimDevices")
+            .field("focus", &self.focus.is_some())
+            .field("pace", &self.pace.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+/// The general form of [`sim_rig_as`]: builds the simulator, lets `devices` make the rig's
+/// devices from it, and plugs in the simulator's ground truth (evaluation only),
+/// `schedule`'s disturbances and `limits` (the soft workspace and speed; `None`: the
+/// manipulator's own).
+pub fn sim_rig_with<C: Camera, M: Manipulator, F: Focus>(
+    config: SimConfig,
+    seed: u64,
+    scene: &str,
+    schedule: Vec<Scheduled>,
+    limits: Option<MotionLimits>,
+    devices: impl FnOnce(&Simulator) -> SimDevices<C, M, F>,
+) -> Result<(Rig<C, M, F>, Simulator), SimRigError> {
     let specimen_top_um = config.specimen.thickness_um;
     let (width, height) = (config.camera.width_px, config.camera.height_px);
     let tool = match config.needle.kind {
@@ -167,14 +224,18 @@ pub fn sim_rig(
         width,
         height,
     };
+    let parts = devices(&sim);
+    let pace = parts
+        .pace
+        .unwrap_or_else(|| Box::new(SimPace { sim: sim.clone() }));
     let mut rig = Rig::new(
-        sim.camera(),
-        sim.manipulator(),
-        None,
-        Some(sim.focus()),
+        parts.camera,
+        parts.manipulator,
+        limits,
+        parts.focus,
         info,
         Arc::new(sim.clock()),
-        Box::new(SimPace { sim: sim.clone() }),
+        pace,
     )?
     .with_evaluator(Box::new(evaluator));
     if !schedule.is_empty() {
