@@ -12,6 +12,7 @@
 //! - [`Guarded`]: wraps a manipulator so every command is clamped to configured workspace and
 //!   speed limits before it reaches the device.
 //! - [`ReplayCamera`]: plays a folder of PNG/TIFF frames (8- or 16-bit) in name order.
+//! - [`FolderCamera`]: follows a folder another program is writing frames into (live).
 //! - [`RecordingManipulator`]: a fake that logs commands, for safety tests.
 //! - [`script::MotionScript`]: scripted motions (line, square, circle, steps) by frame.
 //!
@@ -40,6 +41,7 @@
 pub mod camera;
 pub mod error;
 pub mod focus;
+pub mod folder;
 pub mod limits;
 pub mod manipulator;
 pub mod recording;
@@ -49,6 +51,7 @@ pub mod script;
 pub use camera::{Camera, CameraFormat};
 pub use error::{DeviceError, RigError, RigErrorKind};
 pub use focus::Focus;
+pub use folder::{FolderCamera, FolderConfig};
 pub use limits::{Adjustment, GuardError, Guarded};
 pub use manipulator::{Command, Manipulator, ManipulatorStatus, MotionLimits, Workspace};
 pub use recording::RecordingManipulator;

@@ -54,7 +54,7 @@ use crate::error::{RigError, RigErrorKind};
 const DEFAULT_FPS: f64 = 30.0;
 
 /// File extensions read, compared without regard to case.
-const FRAME_EXTENSIONS: [&str; 3] = ["png", "tif", "tiff"];
+pub(crate) const FRAME_EXTENSIONS: [&str; 3] = ["png", "tif", "tiff"];
 
 /// A [`Camera`] that plays a folder of PNG/TIFF frames in natural name order.
 ///
@@ -241,94 +241,8 @@ impl ReplayCamera {
 
     /// Decodes file `file_index` into `frame`, reshaped to the sequence's format.
     fn decode_into(&mut self, file_index: usize, frame: &mut Frame) -> Result<(), RigError> {
-        let path = &self.paths[file_index];
-        let unreadable = |reason: String| RigError::UnreadableFrame {
-            reason,
-            path: path.clone(),
-        };
-
-        let decoder = open_decoder(path)?;
-        let color = decoder.color_type();
-        let pixel_format = pixel_format_of(color, path)?;
-        let (width, height) = decoder.dimensions();
-        if (width, height) != (self.width, self.height) {
-            return Err(RigError::SizeMismatch {
-                width,
-                height,
-                expected_width: self.width,
-                expected_height: self.height,
-                path: path.clone(),
-            });
-        }
-        if pixel_format != self.pixel_format {
-            return Err(unreadable(format!(
-                "pixels are {} but the first frame's are {}",
-                color_name(color),
-                self.pixel_format
-            )));
-        }
-
-        // The decoder's own limit (512 MiB by default) is only checked when it allocates; we
-        // allocate its output, so check before a corrupt header can make us ask for terabytes.
-        let total_bytes = decoder.total_bytes();
-        image::Limits::default()
-            .reserve(total_bytes)
-            .map_err(|e| unreadable(e.to_string()))?;
-        let total_bytes = usize::try_from(total_bytes).map_err(|e| unreadable(e.to_string()))?;
-        frame
-            .reshape(width, height, pixel_format)
-            .map_err(|e| unreadable(e.to_string()))?;
-
-        match (color, frame.pixels_mut()) {
-            // Same layout as the frame: decode in place.
-            (ColorType::L8, Pixels::Gray8(samples)) | (ColorType::Rgb8, Pixels::Rgb8(samples)) => {
-                // Decoders assert on a wrong buffer length; make that an error, not a panic.
-                if samples.len() != total_bytes {
-                    return Err(unreadable(buffer_mismatch(total_bytes, samples.len())));
-                }
-                decoder
-                    .read_image(samples)
-                    .map_err(|e| unreadable(e.to_string()))?;
-            }
-            (_, pixels) => {
-                self.scratch.resize(total_bytes, 0);
-                decoder
-                    .read_image(&mut self.scratch)
-                    .map_err(|e| unreadable(e.to_string()))?;
-                // `read_image` writes multi-byte samples in native byte order.
-                let copied = match (color, pixels) {
-                    (ColorType::La8, Pixels::Gray8(samples)) => {
-                        copy_samples(&self.scratch, 2, samples, |bytes, out| *out = bytes[0])
-                    }
-                    (ColorType::L16, Pixels::Gray16(samples)) => {
-                        copy_samples(&self.scratch, 2, samples, |bytes, out| {
-                            *out = u16::from_ne_bytes([bytes[0], bytes[1]]);
-                        })
-                    }
-                    (ColorType::La16, Pixels::Gray16(samples)) => {
-                        copy_samples(&self.scratch, 4, samples, |bytes, out| {
-                            *out = u16::from_ne_bytes([bytes[0], bytes[1]]);
-                        })
-                    }
-                    (ColorType::Rgba8, Pixels::Rgb8(samples)) => {
-                        let pixel_count = samples.len() / 3;
-                        let fits = self.scratch.len() == pixel_count * 4;
-                        for (rgba, rgb) in self.scratch.chunks_exact(4).zip(samples.chunks_exact_mut(3)) {
-                            rgb.copy_from_slice(&rgba[..3]);
-                        }
-                        fits
-                    }
-                    _ => false,
-                };
-                if !copied {
-                    return Err(unreadable(format!(
-                        "the decoder's {} output does not fill a {width}x{height} {pixel_format} frame",
-                        color_name(color)
-                    )));
-                }
-            }
-        }
-        Ok(())
+        let expected = (self.width, self.height, self.pixel_format);
+        decode_frame(&self.paths[file_index], expected, &mut self.scratch, frame)
     }
 
     fn timestamp_of(&self, index: u64) -> Result<Timestamp, RigError> {
@@ -381,7 +295,106 @@ impl Camera for ReplayCamera {
     }
 }
 
-fn bit_depth_of(pixel_format: PixelFormat) -> u8 {
+/// Decodes the image file at `path` into `frame`, which is reshaped to `expected` (width,
+/// height, pixel format); a file of another size or format is an error. `scratch` holds the
+/// decoder's output for files whose sample layout differs from the frame's.
+pub(crate) fn decode_frame(
+    path: &Path,
+    expected: (u32, u32, PixelFormat),
+    scratch: &mut Vec<u8>,
+    frame: &mut Frame,
+) -> Result<(), RigError> {
+    let (expected_width, expected_height, expected_format) = expected;
+    let unreadable = |reason: String| RigError::UnreadableFrame {
+        reason,
+        path: path.to_path_buf(),
+    };
+
+    let decoder = open_decoder(path)?;
+    let color = decoder.color_type();
+    let pixel_format = pixel_format_of(color, path)?;
+    let (width, height) = decoder.dimensions();
+    if (width, height) != (expected_width, expected_height) {
+        return Err(RigError::SizeMismatch {
+            width,
+            height,
+            expected_width,
+            expected_height,
+            path: path.to_path_buf(),
+        });
+    }
+    if pixel_format != expected_format {
+        return Err(unreadable(format!(
+            "pixels are {} but the first frame's are {}",
+            color_name(color),
+            expected_format
+        )));
+    }
+
+    // The decoder's own limit (512 MiB by default) is only checked when it allocates; we
+    // allocate its output, so check before a corrupt header can make us ask for terabytes.
+    let total_bytes = decoder.total_bytes();
+    image::Limits::default()
+        .reserve(total_bytes)
+        .map_err(|e| unreadable(e.to_string()))?;
+    let total_bytes = usize::try_from(total_bytes).map_err(|e| unreadable(e.to_string()))?;
+    frame
+        .reshape(width, height, pixel_format)
+        .map_err(|e| unreadable(e.to_string()))?;
+
+    match (color, frame.pixels_mut()) {
+        // Same layout as the frame: decode in place.
+        (ColorType::L8, Pixels::Gray8(samples)) | (ColorType::Rgb8, Pixels::Rgb8(samples)) => {
+            // Decoders assert on a wrong buffer length; make that an error, not a panic.
+            if samples.len() != total_bytes {
+                return Err(unreadable(buffer_mismatch(total_bytes, samples.len())));
+            }
+            decoder
+                .read_image(samples)
+                .map_err(|e| unreadable(e.to_string()))?;
+        }
+        (_, pixels) => {
+            scratch.resize(total_bytes, 0);
+            decoder
+                .read_image(scratch)
+                .map_err(|e| unreadable(e.to_string()))?;
+            // `read_image` writes multi-byte samples in native byte order.
+            let copied = match (color, pixels) {
+                (ColorType::La8, Pixels::Gray8(samples)) => {
+                    copy_samples(&scratch, 2, samples, |bytes, out| *out = bytes[0])
+                }
+                (ColorType::L16, Pixels::Gray16(samples)) => {
+                    copy_samples(&scratch, 2, samples, |bytes, out| {
+                        *out = u16::from_ne_bytes([bytes[0], bytes[1]]);
+                    })
+                }
+                (ColorType::La16, Pixels::Gray16(samples)) => {
+                    copy_samples(&scratch, 4, samples, |bytes, out| {
+                        *out = u16::from_ne_bytes([bytes[0], bytes[1]]);
+                    })
+                }
+                (ColorType::Rgba8, Pixels::Rgb8(samples)) => {
+                    let pixel_count = samples.len() / 3;
+                    let fits = scratch.len() == pixel_count * 4;
+                    for (rgba, rgb) in scratch.chunks_exact(4).zip(samples.chunks_exact_mut(3)) {
+                        rgb.copy_from_slice(&rgba[..3]);
+                    }
+                    fits
+                }
+                _ => false,
+            };
+            if !copied {
+                return Err(unreadable(format!(
+                    "the decoder's {} output does not fill a {width}x{height} {pixel_format} frame",
+                    color_name(color)
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+pub(crate) fn bit_depth_of(pixel_format: PixelFormat) -> u8 {
     match pixel_format {
         PixelFormat::Gray16 => 16,
         PixelFormat::Gray8 | PixelFormat::Rgb8 => 8,
@@ -442,7 +455,7 @@ fn list_frames(folder: &Path) -> Result<Vec<PathBuf>, RigError> {
 /// Orders names as people do: runs of ASCII digits compare by value (`frame_2` < `frame_10`),
 /// everything else character by character; names equal that way (`frame_01`, `frame_1`) fall
 /// back to plain lexicographic order so the order is total.
-fn natural_cmp(a: &str, b: &str) -> Ordering {
+pub(crate) fn natural_cmp(a: &str, b: &str) -> Ordering {
     let (mut rest_a, mut rest_b) = (a, b);
     loop {
         match (rest_a.chars().next(), rest_b.chars().next()) {
@@ -480,7 +493,7 @@ fn split_digits(s: &str) -> (&str, &str) {
     s.split_at(end)
 }
 
-fn open_decoder(path: &Path) -> Result<impl ImageDecoder, RigError> {
+pub(crate) fn open_decoder(path: &Path) -> Result<impl ImageDecoder, RigError> {
     let unreadable = |reason: String| RigError::UnreadableFrame {
         reason,
         path: path.to_path_buf(),
@@ -503,7 +516,7 @@ fn open_decoder(path: &Path) -> Result<impl ImageDecoder, RigError> {
 }
 
 /// The frame format a decoder's output maps to (alpha is dropped).
-fn pixel_format_of(color: ColorType, path: &Path) -> Result<PixelFormat, RigError> {
+pub(crate) fn pixel_format_of(color: ColorType, path: &Path) -> Result<PixelFormat, RigError> {
     match color {
         ColorType::L8 | ColorType::La8 => Ok(PixelFormat::Gray8),
         ColorType::L16 | ColorType::La16 => Ok(PixelFormat::Gray16),
