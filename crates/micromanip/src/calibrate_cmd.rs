@@ -6,21 +6,20 @@
 //! (the paper's Table II layout), `boxplot.svg` (its Fig. 9), `commands.csv`.
 
 use std::fs;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use mm_calib::{CalibrationFile, CalibrationMeta};
 use mm_core::utc_now_iso8601;
 use mm_workflow::calibrate::{run_calibrate, CalibrateConfig, CalibrateReport};
-use mm_workflow::sim::sim_rig;
 use mm_workflow::{Run, Workflow};
 
-use crate::cli::{CalibrateArgs, SceneArgs};
+use crate::cli::CalibrateArgs;
 use crate::metrics::boxplot_svg;
 use crate::observers;
+use crate::rigs::{RigChoice, RigSetup};
 use crate::run_folder::RunFolder;
 use crate::runner::{cancel_on_interrupt, conclude, failure_reason, flag_error, write_json};
-use crate::sim_cmd::load_config;
 
 /// Runs `calibrate`.
 pub fn run(args: &CalibrateArgs) -> Result<()> {
@@ -35,24 +34,33 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         ransac_seed: args.seed,
     };
     config.validate().map_err(flag_error)?;
-    let scene_args = SceneArgs {
-        scene: args.sim.clone(),
-        seed: args.seed,
-        config: args.config.clone(),
-    };
-    let (scene, mut sim_config) = load_config(&scene_args)?;
+    let choice = RigChoice::from_flags(
+        args.rig.as_deref(),
+        args.sim.as_deref(),
+        args.seed,
+        args.config.as_deref(),
+    )?;
+    let mut setup = RigSetup::load(&choice)?;
     let above = args.plane_above_specimen_um;
     if !(above.is_finite() && above >= 0.0) {
         bail!("--plane-above-specimen-um must be zero or a positive number of µm, not {above}");
     }
-    // Calibrate with the tip in focus just above the specimen, so it does not cut (bringing a
-    // tip to focus is `micromanip focus`).
-    sim_config.optics.focal_plane_z_um = sim_config.specimen.thickness_um + above;
-    sim_config.manipulator.start_focus_offset_um = 0.0;
-    let magnification = sim_config.optics.magnification;
-    let inputs: Vec<&Path> = args.config.iter().map(|p| p.as_path()).collect();
+    let mut magnification = setup.rig_file().and_then(|f| f.magnification);
+    if let Some(sim_config) = setup.sim_config_mut() {
+        // Calibrate with the tip in focus just above the specimen, so it does not cut
+        // (bringing a tip to focus is `micromanip focus`).
+        sim_config.optics.focal_plane_z_um = sim_config.specimen.thickness_um + above;
+        sim_config.manipulator.start_focus_offset_um = 0.0;
+        magnification = Some(sim_config.optics.magnification);
+    }
+    let Some(magnification) = magnification else {
+        bail!("calib.toml records the magnification: give it as `magnification` in the rig file");
+    };
+    let mut inputs: Vec<PathBuf> = args.config.clone().into_iter().collect();
+    inputs.extend(setup.inputs());
+    let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
     let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
-    let (mut rig, _sim) = sim_rig(sim_config, args.seed, scene.name(), Vec::new())?;
+    let mut rig = setup.open(Vec::new())?.rig;
     let observers = observers::standard(folder.path(), args.record)?;
     let mut run = Run::start(&mut rig, Workflow::Calibrate, observers, cancel_on_interrupt());
     let report = run_calibrate(&mut run, &config).map_err(flag_error)?;

@@ -67,6 +67,11 @@ pub enum Command {
     /// Embryo injection: track the membrane and the dimple angle per frame (Snake), regress
     /// ln α on the displacement (and radius); frames.csv, regression, plots, overlays, report.
     Deform(DeformArgs),
+    /// Real rigs: list the devices this PC can reach, probe a rig file's devices read-only,
+    /// jog and check the manipulator, or run a protocol fake to try everything without
+    /// hardware.
+    #[command(subcommand)]
+    Devices(DevicesCommand),
     /// Re-run detection, tracking and the Kalman filter on a run's recording (`--record`) and
     /// report where the estimates differ from the recorded ones; writes report.json and
     /// replay.csv.
@@ -145,6 +150,10 @@ pub struct DftsArgs {
     /// Simulator scene: dfts (5x clean dish, the paper's rig) or clutter (5x, debris and blur).
     #[arg(long, default_value = "dfts")]
     pub sim: String,
+    /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
+    /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
+    #[arg(long, conflicts_with = "sim")]
+    pub rig: Option<PathBuf>,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
@@ -205,8 +214,12 @@ pub struct DftsArgs {
 #[derive(Debug, Args)]
 pub struct DissectArgs {
     /// Simulator scene with a section to cut: tissue.
-    #[arg(long)]
-    pub sim: String,
+    #[arg(long, required_unless_present = "rig")]
+    pub sim: Option<String>,
+    /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
+    /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
+    #[arg(long, conflicts_with = "sim")]
+    pub rig: Option<PathBuf>,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
@@ -282,6 +295,10 @@ pub struct TrackArgs {
     /// Track on the simulator instead: tissue, dfts, clutter or pipette.
     #[arg(long)]
     pub sim: Option<String>,
+    /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
+    /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
+    #[arg(long, conflicts_with_all = ["sim", "frames"])]
+    pub rig: Option<PathBuf>,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
@@ -332,6 +349,10 @@ pub struct FocusArgs {
     /// Self-focus on the simulator: tissue, dfts, clutter or pipette.
     #[arg(long)]
     pub sim: Option<String>,
+    /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
+    /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
+    #[arg(long, conflicts_with_all = ["sim", "stack"])]
+    pub rig: Option<PathBuf>,
     /// A real z-stack instead: a folder of numbered planes (e.g. stack0.0.jpg … stack0.16.jpg),
     /// in order of height.
     #[arg(long)]
@@ -465,8 +486,12 @@ pub struct PlanArgs {
 #[derive(Debug, Args)]
 pub struct CalibrateArgs {
     /// Simulator scene: tissue, dfts, clutter or pipette.
-    #[arg(long)]
-    pub sim: String,
+    #[arg(long, required_unless_present = "rig")]
+    pub sim: Option<String>,
+    /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
+    /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
+    #[arg(long, conflicts_with = "sim")]
+    pub rig: Option<PathBuf>,
     /// The calibration plane (focal plane, and the tip in it) this far above the specimen's
     /// top, µm, so the tip does not cut while calibrating; overrides the config's focal plane
     /// and tip start.
@@ -884,4 +909,79 @@ impl From<DimpleFitArg> for DimpleFit {
             DimpleFitArg::Quadratic => DimpleFit::Quadratic,
         }
     }
+}
+
+/// `micromanip devices ...`
+#[derive(Debug, Subcommand)]
+pub enum DevicesCommand {
+    /// List serial ports, the Sensapex units answering at the given addresses (unicast, never
+    /// a broadcast) and, in a build with GenICam support, the GenICam cameras.
+    List {
+        /// Sensapex addresses to ping (ip or ip:port; repeatable). A rig file's address is
+        /// pinged too.
+        #[arg(long = "sensapex")]
+        sensapex: Vec<String>,
+        /// A rig file whose manipulator address to ping.
+        #[arg(long)]
+        rig: Option<PathBuf>,
+        /// How long to wait for answers, ms.
+        #[arg(long, default_value_t = 300)]
+        wait_ms: u64,
+    },
+    /// Connect to each device of a rig file without moving anything and print its model,
+    /// firmware, position and image format.
+    Probe {
+        /// The rig file.
+        #[arg(long)]
+        rig: PathBuf,
+    },
+    /// Small explicit moves from the terminal, through the rig file's limits: each line is
+    /// an axis and a step (`x 5`, `z -2.5`); an empty line or any key while a move runs
+    /// stops it; `q` ends.
+    Jog {
+        /// The rig file.
+        #[arg(long)]
+        rig: PathBuf,
+        /// Largest step accepted, µm.
+        #[arg(long, default_value_t = 50.0)]
+        max_step_um: f64,
+        /// Jog speed, µm/s (clamped by the rig file's limits).
+        #[arg(long, default_value_t = 20.0)]
+        speed_um_per_s: f64,
+    },
+    /// Move each axis out and back by a small step at low speed and report the measured steps.
+    Check {
+        /// The rig file.
+        #[arg(long)]
+        rig: PathBuf,
+        /// Step, µm.
+        #[arg(long, default_value_t = 5.0)]
+        step_um: f64,
+        /// Speed, µm/s (clamped by the rig file's limits; a Sutter needs at least 81.25).
+        #[arg(long, default_value_t = 10.0)]
+        speed_um_per_s: f64,
+    },
+    /// Run a protocol fake until Ctrl-C and print the rig-file lines that reach it.
+    Fake {
+        /// Which device: sensapex, scientifica or sutter.
+        #[arg(value_enum)]
+        device: FakeDevice,
+        /// Sensapex: the loopback address and port to listen on.
+        #[arg(long, default_value = "127.0.0.1:55555")]
+        listen: String,
+        /// Scientifica, Sutter: serve on a pty (the only choice; printed as the port).
+        #[arg(long)]
+        pty: bool,
+    },
+}
+
+/// A protocol fake of `micromanip devices fake`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FakeDevice {
+    /// Sensapex uMp over UDP.
+    Sensapex,
+    /// Scientifica LinLab over a pty.
+    Scientifica,
+    /// Sutter MPC-200 over a pty.
+    Sutter,
 }

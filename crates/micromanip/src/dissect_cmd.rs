@@ -5,23 +5,22 @@
 //! control frame), `commands.csv`, `plan.json`, `labels.png`, and the simulator's
 //! `truth_grooves.png` and `truth_labels.png`.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use mm_core::{Frame, Pixels};
 use mm_workflow::dissect::{run_dissect, CellChoice, DissectConfig, DissectReport};
-use mm_workflow::sim::sim_rig;
 use mm_workflow::{Phase, Run, Workflow};
 
-use crate::cli::{DissectArgs, SceneArgs};
+use crate::cli::DissectArgs;
 use crate::dissect_report;
 use crate::inject::schedule;
 use crate::input::{check_labels_fit, read_labels};
 use crate::observers;
 use crate::output::{write_labels_png, write_png};
+use crate::rigs::{RigChoice, RigSetup};
 use crate::run_folder::RunFolder;
 use crate::runner::{cancel_on_interrupt, conclude, failure_reason, flag_error, write_json};
-use crate::sim_cmd::load_config;
 
 /// `separated` or a list of labels.
 fn parse_cells(text: &str) -> Result<CellChoice> {
@@ -41,12 +40,19 @@ fn parse_cells(text: &str) -> Result<CellChoice> {
 
 /// Runs `dissect`.
 pub fn run(args: &DissectArgs) -> Result<()> {
-    let scene_args = SceneArgs {
-        scene: args.sim.clone(),
-        seed: args.seed,
-        config: args.config.clone(),
+    let choice = RigChoice::from_flags(
+        args.rig.as_deref(),
+        args.sim.as_deref(),
+        args.seed,
+        args.config.as_deref(),
+    )?;
+    let mut setup = RigSetup::load(&choice)?;
+    let Some(sim_config) = setup.sim_config_mut() else {
+        bail!(
+            "dissect needs the section's thickness and the camera's size, which only the simulator's camera knows \
+             here: use camera.kind = \"sim\" in the rig file"
+        );
     };
-    let (scene, mut sim_config) = load_config(&scene_args)?;
     let config = DissectConfig {
         cells: parse_cells(&args.cells)?,
         max_cells: args.max_cells,
@@ -79,10 +85,11 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     // The tip starts in focus just above the section (as for `calibrate`).
     sim_config.optics.focal_plane_z_um = config.section_thickness_um + config.plane_above_section_um;
     sim_config.manipulator.start_focus_offset_um = 0.0;
-    let mut inputs: Vec<&Path> = args.config.iter().map(|p| p.as_path()).collect();
-    inputs.extend(args.masks.iter().map(|p| p.as_path()));
+    let mut inputs: Vec<PathBuf> = args.config.iter().chain(&args.masks).cloned().collect();
+    inputs.extend(setup.inputs());
+    let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
     let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
-    let (mut rig, _sim) = sim_rig(sim_config, args.seed, scene.name(), schedule)?;
+    let mut rig = setup.open(schedule)?.rig;
     let observers = observers::standard(folder.path(), args.record)?;
     let mut run = Run::start(&mut rig, Workflow::Dissect, observers, cancel_on_interrupt());
     let report = run_dissect(&mut run, &config, masks).map_err(flag_error)?;

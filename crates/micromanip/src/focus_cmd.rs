@@ -8,30 +8,29 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use mm_workflow::focus::{choose_stack_plane, run_focus, FocusConfig};
-use mm_workflow::sim::sim_rig;
 use mm_workflow::{Run, Workflow};
 
-use crate::cli::{FocusArgs, SceneArgs};
+use crate::cli::FocusArgs;
 use crate::input::read_frame;
 use crate::observers;
 use crate::output::write_png;
+use crate::rigs::{RigChoice, RigSetup};
 use crate::run_folder::RunFolder;
 use crate::runner::{cancel_on_interrupt, conclude, failure_reason, flag_error, write_json};
-use crate::sim_cmd::load_config;
 
 /// Runs `focus`.
 pub fn run(args: &FocusArgs) -> Result<()> {
-    match (&args.sim, &args.stack) {
-        (Some(scene), None) => run_sim(args, scene),
-        (None, Some(dir)) => run_stack(args, dir),
-        (None, None) => {
-            bail!("give --sim SCENE (self-focus on the simulator) or --stack DIR (a real z-stack)")
+    match (&args.sim, &args.stack, &args.rig) {
+        (Some(_), None, _) | (None, None, Some(_)) => run_sim(args),
+        (None, Some(dir), None) => run_stack(args, dir),
+        (None, None, None) => {
+            bail!("give --sim SCENE (self-focus on the simulator), --rig FILE (a rig) or --stack DIR (a real z-stack)")
         }
-        (Some(_), Some(_)) => bail!("give either --sim or --stack, not both"),
+        _ => bail!("give one of --sim, --rig and --stack"),
     }
 }
 
-fn run_sim(args: &FocusArgs, scene: &str) -> Result<()> {
+fn run_sim(args: &FocusArgs) -> Result<()> {
     if !args.start_offset_um.is_finite() {
         bail!(
             "--start-offset-um must be a number of µm, not {}",
@@ -50,19 +49,24 @@ fn run_sim(args: &FocusArgs, scene: &str) -> Result<()> {
             config.speed_um_per_s
         );
     }
-    let scene_args = SceneArgs {
-        scene: scene.to_owned(),
-        seed: args.seed,
-        config: args.config.clone(),
-    };
-    let (scene, mut sim_config) = load_config(&scene_args)?;
-    sim_config.manipulator.start_focus_offset_um = args.start_offset_um;
+    let choice = RigChoice::from_flags(
+        args.rig.as_deref(),
+        args.sim.as_deref(),
+        args.seed,
+        args.config.as_deref(),
+    )?;
+    let mut setup = RigSetup::load(&choice)?;
+    if let Some(sim_config) = setup.sim_config_mut() {
+        sim_config.manipulator.start_focus_offset_um = args.start_offset_um;
+    }
     let Some(out) = &args.out else {
-        bail!("--sim needs --out DIR for the report");
+        bail!("--sim and --rig need --out DIR for the report");
     };
-    let inputs: Vec<&Path> = args.config.iter().map(|p| p.as_path()).collect();
+    let mut inputs: Vec<PathBuf> = args.config.clone().into_iter().collect();
+    inputs.extend(setup.inputs());
+    let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
     let folder = RunFolder::create(out, args.overwrite, &inputs)?;
-    let (mut rig, _sim) = sim_rig(sim_config, args.seed, scene.name(), Vec::new())?;
+    let mut rig = setup.open(Vec::new())?.rig;
     let observers = observers::standard(folder.path(), args.record)?;
     let mut run = Run::start(&mut rig, Workflow::Focus, observers, cancel_on_interrupt());
     let report = run_focus(&mut run, &config).map_err(flag_error)?;

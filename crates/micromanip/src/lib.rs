@@ -18,6 +18,8 @@
 //! - [`plan_cmd`]: `micromanip plan`, cutting paths for selected cells.
 //! - [`dissect_cmd`]: `micromanip dissect`, calibrate, segment, plan and cut on the simulator.
 //! - [`dfts`]: `micromanip dfts`, detect, focus, track and servo along a user's path.
+//! - [`rigs`]: the rig every workflow runs on, `--sim` or `--rig rig.toml`, as one type.
+//! - [`devices_cmd`]: `micromanip devices list|probe|jog|check|fake`.
 //! - [`html_report`]: a small self-contained HTML report (tables, inline SVG, images).
 
 pub mod bench_cmd;
@@ -28,6 +30,7 @@ pub mod calibrate_cmd;
 pub mod cli;
 pub mod deform_cmd;
 pub mod detect_cmd;
+pub mod devices_cmd;
 pub mod dfts;
 pub mod dissect_cmd;
 pub mod dissect_report;
@@ -42,6 +45,7 @@ pub mod observers;
 pub mod output;
 pub mod plan_cmd;
 pub mod record;
+pub mod rigs;
 pub mod run_folder;
 pub mod runner;
 pub mod segment_cmd;
@@ -82,6 +86,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::Dfts(args) => dfts::run(&args),
         cli::Command::Deform(args) => deform_cmd::run(&args),
         cli::Command::Replay(args) => record::run(&args),
+        cli::Command::Devices(command) => devices_cmd::run(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

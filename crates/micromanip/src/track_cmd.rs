@@ -4,7 +4,7 @@
 //! (`--sim`, or a sequence with `truth.csv`) `metrics.json` and `success.svg`.
 
 use std::fs;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
@@ -12,18 +12,18 @@ use mm_core::{Frame, Point2, Px, SimClock};
 use mm_rig::script::{MotionKind, MotionPlan};
 use mm_rig::ReplayCamera;
 use mm_workflow::follow::ToolKind;
-use mm_workflow::sim::sim_rig;
 use mm_workflow::track::{run_track, TrackConfig, TrackReport};
 use mm_workflow::{NoFocus, NoManipulator, Observers, RealTime, RecordedTruth, Rig, RigInfo, Run, Workflow};
 use serde::Deserialize;
 
-use crate::cli::{SceneArgs, TrackArgs};
+use crate::cli::TrackArgs;
 use crate::input::read_frame;
 use crate::metrics::success_svg;
 use crate::observers;
+use crate::rigs::{RigChoice, RigSetup};
 use crate::run_folder::RunFolder;
 use crate::runner::{cancel_on_interrupt, conclude, failure_reason, flag_error, write_json};
-use crate::sim_cmd::{load_config, positive};
+use crate::sim_cmd::positive;
 
 /// Share of the smaller side of the view a default motion spans.
 const DEFAULT_MOTION_SHARE_OF_VIEW: f64 = 0.3;
@@ -57,17 +57,21 @@ pub fn run(args: &TrackArgs) -> Result<()> {
         Some(p) => Some(read_frame(p)?),
         None => None,
     };
-    let mut inputs: Vec<&Path> = args.config.iter().map(|p| p.as_path()).collect();
-    inputs.extend(args.template.iter().map(|p| p.as_path()));
-    inputs.extend(args.frames.iter().map(|p| p.as_path()));
+    let mut inputs: Vec<PathBuf> = args
+        .config
+        .iter()
+        .chain(&args.template)
+        .chain(&args.frames)
+        .cloned()
+        .collect();
     let mut config = TrackConfig {
         detector: args.detector.into(),
         tool: Some(args.tool.into()),
         motion: None,
         frames: None,
     };
-    let (report, folder, summary) = match (&args.frames, &args.sim) {
-        (Some(dir), None) => {
+    let (report, folder, summary) = match (&args.frames, &args.sim, &args.rig) {
+        (Some(dir), None, None) => {
             config.validate(template.is_some()).map_err(flag_error)?;
             let meta: Option<serde_json::Value> = fs::read_to_string(dir.join("truth.json"))
                 .ok()
@@ -102,12 +106,13 @@ pub fn run(args: &TrackArgs) -> Result<()> {
             if let Some(tips) = truth {
                 rig = rig.with_evaluator(Box::new(RecordedTruth::new(source, tips)));
             }
+            let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
             let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
             let (report, summary) =
                 track_on(&mut rig, &config, template.as_ref(), folder.path(), args.record)?;
             (report, folder, summary)
         }
-        (None, Some(scene)) => {
+        (None, scene, rig) if scene.is_some() || rig.is_some() => {
             let kind = MotionKind::from_name(&args.motion).with_context(|| {
                 format!(
                     "--motion {:?} is not a motion; choose one of {}",
@@ -115,14 +120,20 @@ pub fn run(args: &TrackArgs) -> Result<()> {
                     MotionKind::ALL.map(MotionKind::name).join(", ")
                 )
             })?;
-            let scene_args = SceneArgs {
-                scene: scene.clone(),
-                seed: args.seed,
-                config: args.config.clone(),
+            let choice = RigChoice::from_flags(
+                rig.as_deref(),
+                scene.as_deref(),
+                args.seed,
+                args.config.as_deref(),
+            )?;
+            let setup = RigSetup::load(&choice)?;
+            inputs.extend(setup.inputs());
+            let mut rig = setup.open(Vec::new())?.rig;
+            let format = mm_rig::Camera::format(rig.camera());
+            let Some(um_per_px) = rig.info().um_per_px else {
+                bail!("a scripted motion is sized by the view: the rig needs its pixel size (pixel_size_um)");
             };
-            let (s, sim_config) = load_config(&scene_args)?;
-            let view_um = sim_config.um_per_px()
-                * f64::from(sim_config.camera.width_px.min(sim_config.camera.height_px));
+            let view_um = um_per_px * f64::from(format.width.min(format.height));
             let size_um =
                 positive("--size-um", args.size_um)?.unwrap_or(DEFAULT_MOTION_SHARE_OF_VIEW * view_um);
             let speed = positive("--speed-um-per-s", args.speed_um_per_s)?
@@ -139,14 +150,14 @@ pub fn run(args: &TrackArgs) -> Result<()> {
             });
             config.frames = Some(args.count);
             config.validate(template.is_some()).map_err(flag_error)?;
+            let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
             let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
-            let (mut rig, _sim) = sim_rig(sim_config, args.seed, s.name(), Vec::new())?;
             let (report, summary) =
                 track_on(&mut rig, &config, template.as_ref(), folder.path(), args.record)?;
             (report, folder, summary)
         }
-        (None, None) => bail!("give --frames DIR (a recorded sequence) or --sim SCENE"),
-        (Some(_), Some(_)) => bail!("give either --frames or --sim, not both"),
+        (None, None, None) => bail!("give --frames DIR (a recorded sequence), --sim SCENE or --rig FILE"),
+        _ => bail!("give one of --frames, --sim and --rig"),
     };
     let out = folder.path();
     write_json(out, "report.json", &report)?;

@@ -10,21 +10,20 @@ pub mod path_file;
 mod plots;
 mod report_page;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Result};
 use mm_calib::PixelScale;
 use mm_sim::Scene;
 use mm_workflow::dfts::{run_dfts, template_margin_px, DftsConfig};
-use mm_workflow::sim::sim_rig;
 use mm_workflow::{Phase, Run, Workflow};
 
-use crate::cli::{DftsArgs, SceneArgs};
+use crate::cli::DftsArgs;
 use crate::inject::schedule;
 use crate::observers;
+use crate::rigs::{RigChoice, RigSetup};
 use crate::run_folder::RunFolder;
 use crate::runner::{cancel_on_interrupt, conclude, failure_reason, flag_error, write_json};
-use crate::sim_cmd::load_config;
 
 /// Runs `dfts`.
 pub fn run(args: &DftsArgs) -> Result<()> {
@@ -50,31 +49,41 @@ pub fn run(args: &DftsArgs) -> Result<()> {
         args.sim_defocus_um.as_deref(),
         Phase::Servo,
     )?;
-    let scene_args = SceneArgs {
-        scene: args.sim.clone(),
-        seed: args.seed,
-        config: args.config.clone(),
-    };
-    let (scene, mut sim_config) = load_config(&scene_args)?;
-    if !matches!(scene, Scene::Dfts | Scene::Clutter) {
-        bail!(
-            "--sim {}: the DFTS workflow runs on the 5x scenes of the DFTS paper's rig, dfts or clutter",
-            scene.name()
-        );
+    let choice = RigChoice::from_flags(
+        args.rig.as_deref(),
+        Some(&args.sim),
+        args.seed,
+        args.config.as_deref(),
+    )?;
+    let mut setup = RigSetup::load(&choice)?;
+    if let Some(scene) = setup.scene() {
+        if !matches!(scene, Scene::Dfts | Scene::Clutter) {
+            bail!(
+                "--sim {}: the DFTS workflow runs on the 5x scenes of the DFTS paper's rig, dfts or clutter",
+                scene.name()
+            );
+        }
     }
-    sim_config.manipulator.start_focus_offset_um = args.start_offset_um;
-    let (width, height) = (sim_config.camera.width_px, sim_config.camera.height_px);
+    if let Some(sim_config) = setup.sim_config_mut() {
+        sim_config.manipulator.start_focus_offset_um = args.start_offset_um;
+    }
+    let mut inputs: Vec<PathBuf> = vec![args.path.clone()];
+    inputs.extend(args.config.iter().cloned());
+    inputs.extend(setup.inputs());
+    let mut rig = setup.open(schedule)?.rig;
+    let format = mm_rig::Camera::format(rig.camera());
+    let Some(um_per_px) = rig.info().um_per_px else {
+        bail!("the DFTS path is checked against the view: the rig needs its pixel size (pixel_size_um)");
+    };
     path.check_fits_view(
-        width,
-        height,
+        format.width,
+        format.height,
         template_margin_px(),
-        PixelScale::new(sim_config.um_per_px())?,
+        PixelScale::new(um_per_px)?,
     )
     .map_err(flag_error)?;
-    let mut inputs: Vec<&Path> = vec![args.path.as_path()];
-    inputs.extend(args.config.iter().map(|p| p.as_path()));
+    let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
     let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
-    let (mut rig, _sim) = sim_rig(sim_config, args.seed, scene.name(), schedule)?;
     let observers = observers::standard(folder.path(), args.record)?;
     let mut run = Run::start(&mut rig, Workflow::Dfts, observers, cancel_on_interrupt());
     let report = run_dfts(&mut run, &config, &path).map_err(flag_error)?;
