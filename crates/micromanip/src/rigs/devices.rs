@@ -10,7 +10,7 @@ use std::time::Duration;
 use mm_core::{Frame, Point3, Um, Vector3};
 use mm_drivers::scientifica::{Scientifica, ScientificaError};
 use mm_drivers::sensapex::{Sensapex, SensapexError};
-use mm_drivers::sutter::{Sutter, SutterError};
+use mm_drivers::sutter::SutterError;
 use mm_drivers::transport::SerialTransport;
 use mm_rig::{
     Camera, CameraFormat, DeviceError, Focus, FolderCamera, Manipulator, ManipulatorStatus, MotionLimits,
@@ -19,6 +19,7 @@ use mm_rig::{
 use mm_sim::{SimCamera, SimFocus, SimManipulator};
 use mm_workflow::{NoFocus, NoManipulator};
 
+use super::slow::SlowSutter;
 use super::tether::TetheredCamera;
 
 /// The GenICam pixel formats micromanip reads (mono 8/12/16 bit; Bayer 8-bit, demosaiced to
@@ -116,8 +117,8 @@ pub enum DriverArm {
     Sensapex(Sensapex),
     /// Scientifica over serial.
     Scientifica(Scientifica<SerialTransport>),
-    /// Sutter over serial.
-    Sutter(Sutter<SerialTransport>),
+    /// Sutter over serial (slow moves in hops).
+    Sutter(SlowSutter),
 }
 
 macro_rules! each_driver {
@@ -159,7 +160,7 @@ impl DriverArm {
                 d.version(),
                 d.baud()
             ),
-            DriverArm::Sutter(d) => match d.firmware() {
+            DriverArm::Sutter(d) => match d.driver().firmware() {
                 Some((major, minor)) => format!("Sutter MPC, firmware {major:x}.{minor:02x}"),
                 None => "Sutter MPC (firmware older than 3: no version reply)".to_owned(),
             },

@@ -14,6 +14,7 @@
 
 pub mod devices;
 pub mod file;
+pub mod slow;
 pub mod tether;
 
 use std::path::{Path, PathBuf};
@@ -362,9 +363,9 @@ pub fn open_driver(path: &Path, file: &RigFile) -> Result<DriverArm> {
                 drive: m.drive.unwrap_or(1),
                 ..SutterConfig::default()
             };
-            let driver = Sutter::open(link, config, clock)
+            let driver = Sutter::open(link, config, clock.clone())
                 .with_context(|| format!("Sutter on {port} (manipulator.port): {}", path.display()))?;
-            Ok(DriverArm::Sutter(driver))
+            Ok(DriverArm::Sutter(slow::SlowSutter::new(driver, clock)))
         }
         ManipulatorKind::Sim | ManipulatorKind::None => {
             bail!(

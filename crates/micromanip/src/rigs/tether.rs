@@ -162,12 +162,12 @@ pub fn start_fake(
                 drive,
                 ..SutterConfig::default()
             };
-            let driver =
-                Sutter::open(link, sutter, clock).context("the Sutter driver cannot open the fake")?;
+            let driver = Sutter::open(link, sutter, clock.clone())
+                .context("the Sutter driver cannot open the fake")?;
             let start = fake.true_position_um(drive);
             Ok((
                 RunningFake::Sutter(fake, drive),
-                DriverArm::Sutter(driver),
+                DriverArm::Sutter(super::slow::SlowSutter::new(driver, clock)),
                 offset(start),
             ))
         }
