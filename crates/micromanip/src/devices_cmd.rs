@@ -117,16 +117,11 @@ fn list(sensapex: &[String], rig: Option<&Path>, wait_ms: u64) -> Result<()> {
 
 #[cfg(feature = "genicam")]
 fn list_genicam() {
-    println!("GenICam cameras (Aravis):");
-    match mm_drivers::genicam::list_cameras() {
-        Ok(cameras) if cameras.is_empty() => println!("  none found"),
-        Ok(cameras) => {
-            for c in cameras {
-                println!("  {c}");
-            }
-        }
-        Err(e) => println!("  cannot list: {e}"),
-    }
+    // Aravis finds GigE cameras by broadcasting on every interface: not done here.
+    println!(
+        "GenICam cameras: opened by address only (camera.address in the rig file; micromanip does not run \
+         Aravis's discovery, which broadcasts); `devices probe` checks one"
+    );
 }
 
 #[cfg(not(feature = "genicam"))]

@@ -21,6 +21,8 @@
 //!   serial drivers, behind the small [`transport::Transport`] trait.
 //! - [`time::DriverClock`]: the time a driver runs on: [`time::RealTime`] on a rig,
 //!   [`time::VirtualTime`] in lockstep with fakes in tests.
+//! - `genicam::GenicamCamera` (feature `genicam`): GigE Vision / USB3 Vision cameras through
+//!   the system's Aravis, opened by address.
 //! - `fake::{sensapex, scientifica, sutter}`: the fakes; `fake::axis::AxisModel` the axes
 //!   they move.
 //!
@@ -53,6 +55,8 @@
 
 #[cfg(feature = "fake")]
 pub mod fake;
+#[cfg(feature = "genicam")]
+pub mod genicam;
 pub mod scientifica;
 pub mod sensapex;
 pub mod smcp;

@@ -121,7 +121,7 @@ pub struct CameraSection {
     /// folder: play the files already there first (default true).
     pub include_existing: Option<bool>,
     /// genicam: the camera's address (GigE Vision) or its Aravis id (USB3 Vision, or a GigE
-    /// camera by name); absent: the first camera found.
+    /// camera by name); required (micromanip never runs discovery, which broadcasts).
     pub address: Option<String>,
     /// genicam: the pixel format to set (its GenICam name).
     pub pixel_format: Option<String>,
@@ -399,6 +399,13 @@ impl RigFile {
             only_for(&c.exposure_us, "camera.exposure_us", genicam, path)?;
             only_for(&c.gain_db, "camera.gain_db", genicam, path)?;
             only_for(&c.roi, "camera.roi", genicam, path)?;
+        }
+        if c.kind == CameraKind::Genicam && c.address.is_none() {
+            bail!(
+                "camera.address is required with camera.kind = \"genicam\" (its IP address, or its Aravis id): \
+                 micromanip does not run discovery, which broadcasts: {}",
+                path.display()
+            );
         }
         positive(c.exposure_us, "camera.exposure_us", path)?;
         in_range(c.gain_db, "camera.gain_db", 0.0, 100.0, path)?;
