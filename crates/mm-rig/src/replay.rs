@@ -361,15 +361,15 @@ pub(crate) fn decode_frame(
             // `read_image` writes multi-byte samples in native byte order.
             let copied = match (color, pixels) {
                 (ColorType::La8, Pixels::Gray8(samples)) => {
-                    copy_samples(&scratch, 2, samples, |bytes, out| *out = bytes[0])
+                    copy_samples(scratch, 2, samples, |bytes, out| *out = bytes[0])
                 }
                 (ColorType::L16, Pixels::Gray16(samples)) => {
-                    copy_samples(&scratch, 2, samples, |bytes, out| {
+                    copy_samples(scratch, 2, samples, |bytes, out| {
                         *out = u16::from_ne_bytes([bytes[0], bytes[1]]);
                     })
                 }
                 (ColorType::La16, Pixels::Gray16(samples)) => {
-                    copy_samples(&scratch, 4, samples, |bytes, out| {
+                    copy_samples(scratch, 4, samples, |bytes, out| {
                         *out = u16::from_ne_bytes([bytes[0], bytes[1]]);
                     })
                 }
