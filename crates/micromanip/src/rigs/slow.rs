@@ -176,7 +176,8 @@ impl Manipulator for SlowSutter {
     }
 
     fn move_to(&mut self, target: Point3<Um>, speed_um_per_s: f64) -> Result<(), SutterError> {
-        if !(speed_um_per_s < SPEED_STEP_UM_PER_S) {
+        // NaN goes to the driver, which names it.
+        if speed_um_per_s >= SPEED_STEP_UM_PER_S || speed_um_per_s.is_nan() {
             self.slow = None;
             return self.driver.move_to(target, speed_um_per_s);
         }
@@ -206,7 +207,7 @@ impl Manipulator for SlowSutter {
 
     fn move_velocity(&mut self, velocity_um_per_s: Vector3<Um>) -> Result<(), SutterError> {
         let speed = velocity_um_per_s.norm();
-        if !(speed < SPEED_STEP_UM_PER_S) || speed == 0.0 || !speed.is_finite() {
+        if speed >= SPEED_STEP_UM_PER_S || speed == 0.0 || !speed.is_finite() {
             self.slow = None;
             return self.driver.move_velocity(velocity_um_per_s);
         }

@@ -125,8 +125,8 @@ pub fn start_fake(
         ManipulatorKind::Sensapex => {
             let mut config = SensapexFakeConfig::default();
             let travel = config.axes.travel_um;
-            for axis in 0..3 {
-                config.start_um[axis] = home_um[axis].clamp(0.0, travel);
+            for (start, home) in config.start_um.iter_mut().zip(home_um) {
+                *start = home.clamp(0.0, travel);
             }
             let fake = SensapexFake::start(config, follower()).context("cannot start the Sensapex fake")?;
             let driver = Sensapex::open(SensapexConfig::new(fake.local_addr(), 1), clock)
