@@ -355,10 +355,8 @@ pub fn demosaic_bilinear(mosaic: &[u8], width: usize, height: usize, pattern: [u
             for c in 0..3 {
                 out[c] = if c == own {
                     mosaic[y * width + x]
-                } else if count[c] > 0 {
-                    ((sum[c] + count[c] / 2) / count[c]) as u8
                 } else {
-                    0
+                    (sum[c] + count[c] / 2).checked_div(count[c]).map_or(0, |v| v as u8)
                 };
             }
         }
