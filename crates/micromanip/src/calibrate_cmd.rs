@@ -57,7 +57,24 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let mut run = Run::start(&mut rig, Workflow::Calibrate, observers, cancel_on_interrupt());
     let report = run_calibrate(&mut run, &config).map_err(flag_error)?;
     let summary = run.close();
-    let out = folder.path();
+    write_outputs(folder.path(), &report, magnification)?;
+    let failure = failure_reason(&report.ending, &summary);
+    let path = conclude(folder, failure)?;
+    println!(
+        "calibrated with {} points ({} lost); best method {} (validation mean {:.3} µm); wrote calib.toml, \
+         report.json, table.md, boxplot.svg to {}",
+        report.points,
+        report.points_lost,
+        report.chosen_method.as_deref().unwrap_or("none"),
+        report.chosen_validation_mean_um.unwrap_or(f64::NAN),
+        path.display()
+    );
+    Ok(())
+}
+
+/// The run folder's files besides the observers': `calib.toml` (the best method), `report.json`,
+/// `table.md`, `boxplot.svg` (also written by `micromanip serve`).
+pub(crate) fn write_outputs(out: &Path, report: &CalibrateReport, magnification: f64) -> Result<()> {
     if let Some((chosen, method)) = &report.chosen {
         let mut file = CalibrationFile::new(
             chosen,
@@ -73,20 +90,8 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         }
         file.save(&out.join("calib.toml"))?;
     }
-    write_json(out, "report.json", &report)?;
-    write_table_and_plot(out, &report)?;
-    let failure = failure_reason(&report.ending, &summary);
-    let path = conclude(folder, failure)?;
-    println!(
-        "calibrated with {} points ({} lost); best method {} (validation mean {:.3} µm); wrote calib.toml, \
-         report.json, table.md, boxplot.svg to {}",
-        report.points,
-        report.points_lost,
-        report.chosen_method.as_deref().unwrap_or("none"),
-        report.chosen_validation_mean_um.unwrap_or(f64::NAN),
-        path.display()
-    );
-    Ok(())
+    write_json(out, "report.json", report)?;
+    write_table_and_plot(out, report)
 }
 
 /// `table.md` (the paper's Table II layout: one row per method) and `boxplot.svg` (Fig. 9: the

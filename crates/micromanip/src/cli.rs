@@ -67,10 +67,39 @@ pub enum Command {
     /// Embryo injection: track the membrane and the dimple angle per frame (Snake), regress
     /// ln α on the displacement (and radius); frames.csv, regression, plots, overlays, report.
     Deform(DeformArgs),
+    /// A live web page to watch, steer and stop the rig from a browser: the live view with
+    /// overlays, calibrate / track / dissect / dfts with their settings, cells picked by
+    /// clicking, paths drawn for DFTS, jogging, and a latched STOP ALL MOTION (software) button
+    /// (Esc, Space, or POST /api/stop). Listens on 127.0.0.1 unless told otherwise; any other
+    /// address needs the token printed at start.
+    Serve(ServeArgs),
     /// Re-run detection, tracking and the Kalman filter on a run's recording (`--record`) and
     /// report where the estimates differ from the recorded ones; writes report.json and
     /// replay.csv.
     Replay(ReplayArgs),
+}
+
+/// `micromanip serve ...`
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Simulator scene to serve: tissue (40x section: calibrate, track, dissect), dfts or
+    /// clutter (5x: calibrate, track, dfts), pipette (40x glass pipette: calibrate, track).
+    #[arg(long, default_value = "tissue")]
+    pub sim: String,
+    /// Simulator seed.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Simulator config (TOML over the scene's defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Address and port to listen on; an address other than loopback needs the token printed
+    /// at start.
+    #[arg(long, default_value = "127.0.0.1:8787")]
+    pub listen: String,
+    /// Folder the runs started from the page write their run folders into (listed on the
+    /// page, their report.html opened from it).
+    #[arg(long, default_value = "out/serve")]
+    pub runs: PathBuf,
 }
 
 /// `micromanip replay ...`

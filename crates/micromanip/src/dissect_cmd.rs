@@ -109,8 +109,9 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     Ok(())
 }
 
-/// The run folder's files besides the observers' (`trace.csv`, `commands.csv`).
-fn write_outputs(out: &Path, report: &DissectReport) -> Result<()> {
+/// The run folder's files besides the observers' (`trace.csv`, `commands.csv`); also written
+/// by `micromanip serve`.
+pub(crate) fn write_outputs(out: &Path, report: &DissectReport) -> Result<()> {
     write_json(out, "report.json", report)?;
     if let Some(labels) = &report.label_image {
         write_labels_png(labels, &out.join("labels.png"))?;

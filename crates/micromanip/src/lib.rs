@@ -18,6 +18,7 @@
 //! - [`plan_cmd`]: `micromanip plan`, cutting paths for selected cells.
 //! - [`dissect_cmd`]: `micromanip dissect`, calibrate, segment, plan and cut on the simulator.
 //! - [`dfts`]: `micromanip dfts`, detect, focus, track and servo along a user's path.
+//! - [`serve`]: `micromanip serve`, the live web page: watch, steer and stop the rig.
 //! - [`html_report`]: a small self-contained HTML report (tables, inline SVG, images).
 
 pub mod bench_cmd;
@@ -45,6 +46,7 @@ pub mod record;
 pub mod run_folder;
 pub mod runner;
 pub mod segment_cmd;
+pub mod serve;
 pub mod sim_cmd;
 pub mod svg_plot;
 pub mod track_cmd;
@@ -82,6 +84,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::Dfts(args) => dfts::run(&args),
         cli::Command::Deform(args) => deform_cmd::run(&args),
         cli::Command::Replay(args) => record::run(&args),
+        cli::Command::Serve(args) => serve::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

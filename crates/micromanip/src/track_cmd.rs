@@ -148,17 +148,7 @@ pub fn run(args: &TrackArgs) -> Result<()> {
         (None, None) => bail!("give --frames DIR (a recorded sequence) or --sim SCENE"),
         (Some(_), Some(_)) => bail!("give either --frames or --sim, not both"),
     };
-    let out = folder.path();
-    write_json(out, "report.json", &report)?;
-    if let Some(m) = &report.measured {
-        write_json(out, "metrics.json", &report)?;
-        let svg = out.join("success.svg");
-        fs::write(
-            &svg,
-            success_svg(m, "tip tracking: success rate against tolerance"),
-        )
-        .with_context(|| format!("cannot write {}", svg.display()))?;
-    }
+    write_outputs(folder.path(), &report)?;
     let failure = failure_reason(&report.ending, &summary);
     let path = conclude(folder, failure)?;
     println!(
@@ -178,6 +168,22 @@ pub fn run(args: &TrackArgs) -> Result<()> {
             m.mean_orthogonal_px,
             100.0 * m.success_within(5.0).unwrap_or(f64::NAN)
         );
+    }
+    Ok(())
+}
+
+/// The run folder's `report.json`, and with ground truth `metrics.json` and `success.svg`;
+/// also written by `micromanip serve`.
+pub(crate) fn write_outputs(out: &Path, report: &TrackReport) -> Result<()> {
+    write_json(out, "report.json", report)?;
+    if let Some(m) = &report.measured {
+        write_json(out, "metrics.json", report)?;
+        let svg = out.join("success.svg");
+        fs::write(
+            &svg,
+            success_svg(m, "tip tracking: success rate against tolerance"),
+        )
+        .with_context(|| format!("cannot write {}", svg.display()))?;
     }
     Ok(())
 }

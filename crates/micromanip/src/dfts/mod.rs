@@ -79,11 +79,7 @@ pub fn run(args: &DftsArgs) -> Result<()> {
     let mut run = Run::start(&mut rig, Workflow::Dfts, observers, cancel_on_interrupt());
     let report = run_dfts(&mut run, &config, &path).map_err(flag_error)?;
     let summary = run.close();
-    let out = folder.path();
-    let files = report_page::write(out, &report)?;
-    let mut json = serde_json::to_value(&report)?;
-    json["files"] = serde_json::json!(files);
-    write_json(out, "report.json", &json)?;
+    let files = write_outputs(folder.path(), &report)?;
     let failure = failure_reason(&report.ending, &summary);
     let done = conclude(folder, failure)?;
     println!(
@@ -97,4 +93,14 @@ pub fn run(args: &DftsArgs) -> Result<()> {
         done.display()
     );
     Ok(())
+}
+
+/// The run folder's pages, plots and `report.json` (naming the files written); also written by
+/// `micromanip serve`. Returns the files' names.
+pub(crate) fn write_outputs(out: &Path, report: &mm_workflow::dfts::DftsReport) -> Result<Vec<&'static str>> {
+    let files = report_page::write(out, report)?;
+    let mut json = serde_json::to_value(report)?;
+    json["files"] = serde_json::json!(files);
+    write_json(out, "report.json", &json)?;
+    Ok(files)
 }
