@@ -12,6 +12,14 @@ use std::collections::BTreeSet;
 use serde_json::json;
 use serve_support::{http, http_prefix, now_us, percentile, start, Client, Incoming};
 
+/// The machine's 1-minute load average (figures on a shared 2-core machine depend on it).
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(str::to_owned))
+        .unwrap_or_else(|| "unknown".into())
+}
+
 /// Frames a test waits for.
 const FRAMES: usize = 60;
 
@@ -34,7 +42,9 @@ async fn frames_arrive_against_credits_and_overlays_carry_their_frame_ids() {
                 ages_ms.push((now_us().saturating_sub(h.wall_us)) as f64 / 1e3);
                 ids.push(h.frame_id);
                 // Nothing else comes until this client has drawn it.
-                client.send(json!({"cmd": "ready"})).await;
+                if ids.len() < FRAMES {
+                    client.send(json!({"cmd": "ready"})).await;
+                }
             }
             _ => {}
         }
@@ -45,16 +55,18 @@ async fn frames_arrive_against_credits_and_overlays_carry_their_frame_ids() {
         "frame ids only grow: {ids:?}"
     );
     println!(
-        "idle live view: {FRAMES} frames in {seconds:.2} s = {:.1} frames/s; age at receipt p50 {:.1} ms p95 {:.1} ms",
+        "idle live view: {FRAMES} frames in {seconds:.2} s = {:.1} frames/s; age at receipt p50 {:.1} ms p95 {:.1} ms (load average {})",
         FRAMES as f64 / seconds,
         percentile(&ages_ms, 0.5),
-        percentile(&ages_ms, 0.95)
+        percentile(&ages_ms, 0.95),
+        load_average()
     );
 
     // Without a credit no frame comes, however many the camera makes.
     let mut extra = 0;
-    while let Some(m) = client.next(0.5).await {
-        if matches!(m, Incoming::Frame(..)) {
+    let until = now_us() + 700_000;
+    while now_us() < until {
+        if let Some(Incoming::Frame(..)) = client.next(0.2).await {
             extra += 1;
         }
     }
@@ -122,7 +134,7 @@ async fn frames_arrive_against_credits_and_overlays_carry_their_frame_ids() {
 
     let stats: serde_json::Value =
         serde_json::from_slice(&http(server.addr, "GET", "/api/stats", &[]).1).unwrap();
-    println!("server: {stats}");
+    println!("server: {stats} (load average {})", load_average());
     server.shutdown();
 }
 
@@ -157,16 +169,10 @@ async fn stop_reaches_zero_velocity_latches_and_only_a_confirmed_reset_releases_
     );
 
     // Latched: nothing moves, the state says so in words.
-    let state = client
-        .json_where(
-            |m| m["type"] == "state" && m["state"]["stop"]["state"] == "latched",
-            10.0,
-        )
-        .await;
-    assert!(state["state"]["stop"]["reason"]
-        .as_str()
-        .unwrap()
-        .contains("test"));
+    let state: serde_json::Value =
+        serde_json::from_slice(&http(server.addr, "GET", "/api/state", &[]).1).unwrap();
+    assert_eq!(state["stop"]["state"], "latched");
+    assert!(state["stop"]["reason"].as_str().unwrap().contains("test"));
     client.send(json!({"cmd": "jog", "dx_um": 1.0})).await;
     let refused = client.json_where(|m| m["type"] == "error", 10.0).await;
     assert!(

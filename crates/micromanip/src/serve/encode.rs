@@ -101,3 +101,63 @@ mod tests {
         assert!(grey.pixels().all(|p| p.0[0] >= 250), "12-bit full scale is white");
     }
 }
+
+#[cfg(test)]
+mod timing {
+    #![allow(clippy::unwrap_used)]
+    use mm_core::{Clock, RealClock};
+    use mm_rig::Camera;
+    use mm_sim::{Scene, SimConfig, Simulator};
+
+    use super::*;
+
+    /// CPU time of this thread so far, ns (Linux: the first field of schedstat), so the figure
+    /// holds on a machine shared with other builds.
+    fn thread_cpu_ns() -> Option<u64> {
+        std::fs::read_to_string("/proc/thread-self/schedstat")
+            .ok()?
+            .split_whitespace()
+            .next()?
+            .parse()
+            .ok()
+    }
+
+    /// Encode time of a simulated 1280x1024 tissue frame (RGB), the minimum over repetitions
+    /// (robust to other load on the machine). Run with `--ignored --nocapture`.
+    #[test]
+    #[ignore = "timing: cargo test -p micromanip --profile ci --lib encode_time -- --ignored --nocapture"]
+    fn encode_time_of_a_simulated_tissue_frame() {
+        for scene in [Scene::Tissue, Scene::Dfts] {
+            let sim = Simulator::new(SimConfig::for_scene(scene), 7).unwrap();
+            let mut camera = sim.camera();
+            let mut frame = Frame::new(1, 1, mm_core::PixelFormat::Gray8).unwrap();
+            camera.grab(&mut frame).unwrap();
+            let mut encoder = JpegEncoder::new();
+            let clock = RealClock::new();
+            let mut times = Vec::new();
+            let mut out = Vec::new();
+            let cpu_before = thread_cpu_ns();
+            for _ in 0..30 {
+                out.clear();
+                let t = clock.now();
+                encoder.encode(&frame, LIVE_QUALITY, &mut out).unwrap();
+                times.push(clock.now().saturating_since(t).as_secs_f64() * 1e3);
+            }
+            let cpu_ms = thread_cpu_ns()
+                .zip(cpu_before)
+                .map(|(after, before)| (after - before) as f64 / 1e6 / times.len() as f64);
+            times.sort_by(f64::total_cmp);
+            println!(
+                "encode {}x{} {:?} ({}): wall min {:.2} ms, median {:.2} ms; CPU {} ms a frame; {} KB",
+                frame.width(),
+                frame.height(),
+                frame.format(),
+                scene.name(),
+                times[0],
+                times[times.len() / 2],
+                cpu_ms.map_or("?".into(), |c| format!("{c:.2}")),
+                out.len() / 1024
+            );
+        }
+    }
+}

@@ -33,8 +33,12 @@ pub type ClientId = u64;
 const EVENT_BUFFER: usize = 2048;
 /// Encode times kept for the statistics.
 const ENCODE_SAMPLES: usize = 600;
-/// An open MJPEG stream takes at most this many frames a second (it has no credit).
-const MJPEG_MAX_FPS: f64 = 30.0;
+/// While anyone watches, frames are encoded ahead of the credits at up to this rate, so a
+/// client's `ready` is answered at once with a frame already encoded (encoding is not in the
+/// client's round trip); a client with a credit and no newer frame gets one encoded at once. An
+/// MJPEG stream (no credit) gets this rate too. 30 frames/s bound the encoder to about a
+/// quarter of a core at 1280x1024.
+const AHEAD_MAX_FPS: f64 = 30.0;
 
 /// One encoded frame: the binary message (header + JPEG), shared by every client.
 #[derive(Debug)]
@@ -583,8 +587,8 @@ impl Hub {
         self.slot_ready.notify_all();
     }
 
-    fn wanted(&self) -> bool {
-        self.hungry.load(Ordering::SeqCst) > 0 || self.mjpeg.load(Ordering::SeqCst) > 0
+    fn hungry(&self) -> bool {
+        self.hungry.load(Ordering::SeqCst) > 0
     }
 
     /// The encoder thread: the newest frame, when someone wants one, as JPEG into the watch.
@@ -593,7 +597,7 @@ impl Hub {
         let mut local = blank();
         let clock = RealClock::new();
         let mut last_start: Option<mm_core::Timestamp> = None;
-        let mjpeg_interval = Duration::from_nanos((1e9 / MJPEG_MAX_FPS) as u64);
+        let ahead_interval = Duration::from_nanos((1e9 / AHEAD_MAX_FPS) as u64);
         loop {
             let wall_us = {
                 let mut slot = lock(&self.slot);
@@ -601,12 +605,14 @@ impl Hub {
                     if slot.closed {
                         return;
                     }
-                    if slot.fresh && self.wanted() {
+                    let due = last_start.is_none_or(|t| clock.now().saturating_since(t) >= ahead_interval);
+                    if slot.fresh && (self.hungry() || (due && self.has_viewers())) {
                         break;
                     }
+                    // Woken by a new frame or a new credit; the timeout serves the rate cap.
                     slot = self
                         .slot_ready
-                        .wait_timeout(slot, Duration::from_millis(200))
+                        .wait_timeout(slot, Duration::from_millis(5))
                         .unwrap_or_else(|p| p.into_inner())
                         .0;
                 }
@@ -614,15 +620,6 @@ impl Hub {
                 slot.fresh = false;
                 slot.wall_us
             };
-            // Without a credit-taking client, only MJPEG streams want frames: hold them to their rate.
-            if self.hungry.load(Ordering::SeqCst) == 0 {
-                if let Some(t) = last_start {
-                    let since = clock.now().saturating_since(t);
-                    if since < mjpeg_interval {
-                        std::thread::sleep(mjpeg_interval - since);
-                    }
-                }
-            }
             let start = clock.now();
             last_start = Some(start);
             let header = FrameHeader {

@@ -213,9 +213,10 @@ impl Server {
             .enable_all()
             .build()
             .context("cannot start the server's runtime")?;
-        let listener = runtime
-            .block_on(tokio::net::TcpListener::bind(options.listen))
+        // Bound here (not in the runtime) so the caller may itself run inside one.
+        let listener = std::net::TcpListener::bind(options.listen)
             .with_context(|| format!("cannot listen on {}", options.listen))?;
+        listener.set_nonblocking(true)?;
         let addr = listener.local_addr()?;
         let state = AppState {
             hub: hub.clone(),
@@ -228,6 +229,7 @@ impl Server {
                 .name("serve http".into())
                 .spawn(move || {
                     let served = runtime.block_on(async move {
+                        let listener = tokio::net::TcpListener::from_std(listener)?;
                         axum::serve(listener, router(state))
                             .with_graceful_shutdown(async move {
                                 let _ = stopped.await;
