@@ -23,6 +23,9 @@ use serve_support::{http, percentile, start};
 
 const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
 const CHROMIUM: &str = "/usr/bin/chromium";
+/// The simulated tool's vibration moves the true tip by a few hundredths of a µm between two
+/// looks; a tool still moving after the stop would move by micrometres.
+const VIBRATION_BOUND_UM: f64 = 0.5;
 
 /// One browser test at a time: each starts a simulator, a server and a browser on 2 cores.
 static ONE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
@@ -410,14 +413,22 @@ async fn esc_mid_run_stops_the_simulator_and_latches() {
         state["last_ending"].as_str().unwrap().contains("stopped"),
         "{state}"
     );
-    // The simulator's tool is still, frame after frame, and stays so.
+    // The simulator's tool is at rest and stays so: its status says still, and the true tip
+    // only jitters (the simulated vibration, well under a micrometre).
     let truth = sim.ground_truth();
     let before = truth.tip_robot_now();
     tokio::time::sleep(Duration::from_millis(700)).await;
     let after = truth.tip_robot_now();
     let moved =
         ((after.x - before.x).powi(2) + (after.y - before.y).powi(2) + (after.z - before.z).powi(2)).sqrt();
-    assert!(moved < 1e-3, "the tool moved {moved} µm after the stop");
+    assert!(
+        !server.hub.is_moving(),
+        "the manipulator reports motion after the stop"
+    );
+    assert!(
+        moved < VIBRATION_BOUND_UM,
+        "the tool moved {moved} µm after the stop"
+    );
     wait_for(
         &b,
         "document.getElementById('stop-state').textContent.startsWith('STOPPED (latched')",

@@ -34,19 +34,16 @@ async fn frames_arrive_against_credits_and_overlays_carry_their_frame_ids() {
     let mut ids = Vec::new();
     let t0 = now_us();
     while ids.len() < FRAMES {
-        match client.next(20.0).await.expect("a frame") {
-            Incoming::Frame(h, jpeg) => {
-                assert_eq!((h.width, h.height), (1280, 1024));
-                assert_eq!(&jpeg[..2], &[0xFF, 0xD8]);
-                assert_eq!(&jpeg[jpeg.len() - 2..], &[0xFF, 0xD9]);
-                ages_ms.push((now_us().saturating_sub(h.wall_us)) as f64 / 1e3);
-                ids.push(h.frame_id);
-                // Nothing else comes until this client has drawn it.
-                if ids.len() < FRAMES {
-                    client.send(json!({"cmd": "ready"})).await;
-                }
+        if let Incoming::Frame(h, jpeg) = client.next(20.0).await.expect("a frame") {
+            assert_eq!((h.width, h.height), (1280, 1024));
+            assert_eq!(&jpeg[..2], &[0xFF, 0xD8]);
+            assert_eq!(&jpeg[jpeg.len() - 2..], &[0xFF, 0xD9]);
+            ages_ms.push((now_us().saturating_sub(h.wall_us)) as f64 / 1e3);
+            ids.push(h.frame_id);
+            // Nothing else comes until this client has drawn it (the last stays unanswered).
+            if ids.len() < FRAMES {
+                client.send(json!({"cmd": "ready"})).await;
             }
-            _ => {}
         }
     }
     let seconds = (now_us() - t0) as f64 / 1e6;

@@ -74,12 +74,12 @@ mod tests {
     /// frame. The slot holds only the newest frame.
     fn simulate(frames: u64, draw_ticks: u64) -> (Vec<(u64, u64)>, usize) {
         let mut credit = Credit::new();
-        let mut slot: Option<u64> = None;
         let mut drawing_until = None;
         let mut received = Vec::new();
         let mut max_in_flight = 0;
         for tick in 0..frames {
-            slot = Some(tick); // the producer overwrites: there is no queue to grow
+            // The producer overwrites the one slot: there is no queue to grow.
+            let slot = Some(tick);
             if drawing_until.is_some_and(|t| tick >= t) {
                 drawing_until = None;
                 credit.grant();

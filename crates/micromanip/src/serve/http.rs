@@ -402,7 +402,12 @@ async fn websocket(
 
 /// One client's socket: frames against credits, the event stream, its commands.
 async fn session(mut socket: WebSocket, hub: Arc<Hub>) {
-    let (id, mut direct, mut events, mut frames) = hub.join();
+    let super::hub::Joined {
+        id,
+        mut direct,
+        mut events,
+        mut frames,
+    } = hub.join();
     let mut credit = Credit::new();
     let hello = json!({"type": "hello", "client": id});
     let mut ok = socket.send(Message::Text(hello.to_string().into())).await.is_ok()

@@ -65,6 +65,19 @@ pub enum Direct {
     Binary(Bytes),
 }
 
+/// What a new client gets from the hub.
+#[derive(Debug)]
+pub struct Joined {
+    /// Its id.
+    pub id: ClientId,
+    /// Messages for it alone.
+    pub direct: tokio::sync::mpsc::UnboundedReceiver<Direct>,
+    /// Messages for every client.
+    pub events: broadcast::Receiver<Arc<str>>,
+    /// The newest encoded frame.
+    pub frames: watch::Receiver<Option<Arc<EncodedFrame>>>,
+}
+
 /// Whether a run is going.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(tag = "mode", rename_all = "snake_case")]
@@ -295,15 +308,8 @@ impl Hub {
 
     // --- clients -------------------------------------------------------------------------
 
-    /// A new client: its id, its direct channel and the event stream.
-    pub fn join(
-        &self,
-    ) -> (
-        ClientId,
-        tokio::sync::mpsc::UnboundedReceiver<Direct>,
-        broadcast::Receiver<Arc<str>>,
-        watch::Receiver<Option<Arc<EncodedFrame>>>,
-    ) {
+    /// A new client: its id, its direct channel, the event stream and the frames.
+    pub fn join(&self) -> Joined {
         let id = self.next_client.fetch_add(1, Ordering::SeqCst);
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
         lock(&self.clients).insert(id, tx);
@@ -318,7 +324,12 @@ impl Hub {
             }
         }
         self.publish_state();
-        (id, rx, events, frames)
+        Joined {
+            id,
+            direct: rx,
+            events,
+            frames,
+        }
     }
 
     /// A client left (`hungry`: it held an unspent credit). Returns whether it controlled.

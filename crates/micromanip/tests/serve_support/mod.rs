@@ -16,6 +16,11 @@ use serde_json::Value;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use tokio_tungstenite::tungstenite::Message;
 
+/// A duration of `seconds` (finite, non-negative in these tests).
+fn secs(seconds: f64) -> Duration {
+    Duration::from_nanos((seconds.max(0.0) * 1e9) as u64)
+}
+
 /// A server on the simulator's `scene` (seed 7), run folders in `runs`.
 pub fn start(scene: &str, runs: &Path, token: Option<&str>) -> (Server, Simulator) {
     let args = SceneArgs {
@@ -95,7 +100,7 @@ impl Client {
     /// The next message, or None after `timeout_s`.
     pub async fn next(&mut self, timeout_s: f64) -> Option<Incoming> {
         loop {
-            let m = tokio::time::timeout(Duration::from_secs_f64(timeout_s), self.socket.next())
+            let m = tokio::time::timeout(secs(timeout_s), self.socket.next())
                 .await
                 .ok()??
                 .ok()?;
@@ -113,7 +118,7 @@ impl Client {
 
     /// Skips messages (answering frames with `ready`) until a JSON one matches.
     pub async fn json_where(&mut self, matches: impl Fn(&Value) -> bool, timeout_s: f64) -> Value {
-        let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(timeout_s);
+        let deadline = tokio::time::Instant::now() + secs(timeout_s);
         loop {
             let left = deadline
                 .saturating_duration_since(tokio::time::Instant::now())
