@@ -86,12 +86,16 @@ function remember(map, key, value) {
   if (map.size > HISTORY) map.delete(map.keys().next().value);
 }
 
-// The overlay entry for a frame: the frame's own, else the newest earlier one.
+// An overlay older than this many frames is not drawn (a finished run's last tip).
+const STALE_FRAMES = 30;
+
+// The overlay entry for a frame: the frame's own, else the newest earlier one that is recent.
 function entryFor(map, frameId) {
   if (map.has(frameId)) return { entry: map.get(frameId), exact: true };
   let best = null;
   for (const [id, v] of map) if (id <= frameId && (best === null || id > best[0])) best = [id, v];
-  return { entry: best ? best[1] : null, exact: false };
+  const recent = best && frameId - best[0] <= STALE_FRAMES;
+  return { entry: recent ? best[1] : null, exact: false };
 }
 
 function handleMessage(m) {
