@@ -971,3 +971,93 @@ mod tests {
         assert!(next.file_name().unwrap().to_string_lossy().ends_with("-dissect"));
     }
 }
+
+#[cfg(test)]
+mod timing {
+    #![allow(clippy::unwrap_used)]
+    use mm_rig::script::{MotionKind, MotionPlan};
+    use mm_sim::{Scene, SimConfig};
+    use mm_workflow::sim::sim_rig;
+    use mm_workflow::Observers;
+
+    use super::*;
+    use crate::serve::safety::Safety;
+
+    /// CPU time of this thread so far, ns (Linux schedstat): robust to other load.
+    fn thread_cpu_ns() -> u64 {
+        std::fs::read_to_string("/proc/thread-self/schedstat")
+            .ok()
+            .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
+            .unwrap_or(0)
+    }
+
+    /// The control loop's CPU time per frame of a 1280x1024 tissue track run, without and with
+    /// the page watching (the web observer, a client counted as a viewer, the encoder running on
+    /// its own thread). Run with `--ignored --nocapture`.
+    #[test]
+    #[ignore = "timing: cargo test -p micromanip --profile ci --lib control_loop_cost -- --ignored --nocapture"]
+    fn control_loop_cost_of_the_page() {
+        const FRAMES: u64 = 240;
+        let config = TrackConfig {
+            motion: Some(MotionPlan {
+                kind: MotionKind::Square,
+                size_um: 50.0,
+                speed_um_per_s: 25.0,
+                grid_points: 4,
+                settle_frames: 10,
+            }),
+            frames: Some(FRAMES),
+            ..TrackConfig::default()
+        };
+        let mut per_frame_ms = Vec::new();
+        for watched in [false, true, false, true] {
+            let (mut rig, sim) =
+                sim_rig(SimConfig::for_scene(Scene::Tissue), 7, "tissue", Vec::new()).unwrap();
+            let hub = Hub::new(
+                crate::serve::initial_snapshot_for_tests(),
+                Safety::new(rig.stop_latch()),
+                Some(sim.ground_truth()),
+            );
+            let mut observers = Observers::default();
+            let encoder = watched.then(|| {
+                let h = hub.clone();
+                std::thread::spawn(move || h.encode_loop())
+            });
+            let joined = watched.then(|| hub.join());
+            if watched {
+                observers.add(Box::new(WebObserver { hub: hub.clone() })).unwrap();
+            }
+            let before = thread_cpu_ns();
+            let mut run = Run::start(&mut rig, Workflow::Track, observers, CancelToken::new());
+            let report = run_track(&mut run, &config, None).unwrap();
+            let cpu_ms = (thread_cpu_ns() - before) as f64 / 1e6 / report.frames as f64;
+            run.close();
+            hub.close();
+            if let Some(e) = encoder {
+                e.join().unwrap();
+            }
+            drop(joined);
+            println!(
+                "track run, {} frames, page {}: control loop {cpu_ms:.2} ms CPU a frame; frames encoded {}",
+                report.frames,
+                if watched { "watching" } else { "absent" },
+                hub.stats().frames_encoded
+            );
+            per_frame_ms.push((watched, cpu_ms));
+        }
+        let mean = |w: bool| {
+            let v: Vec<f64> = per_frame_ms
+                .iter()
+                .filter(|(x, _)| *x == w)
+                .map(|(_, m)| *m)
+                .collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        println!(
+            "the page adds {:.1} % to the control loop's CPU time a frame ({:.2} vs {:.2} ms)",
+            100.0 * (mean(true) / mean(false) - 1.0),
+            mean(true),
+            mean(false)
+        );
+    }
+}
