@@ -492,3 +492,86 @@ async fn a_second_browser_watches_read_only() {
     first.close().await;
     server.shutdown();
 }
+
+/// A dissection picked and started in the page, photographed while it cuts (for review and the
+/// docs; minutes long, so not in the default run).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "minutes: cargo test -p micromanip --profile ci --test serve_browser -- --ignored --nocapture dissection"]
+async fn a_dissection_picked_in_the_page_cuts_with_its_paths_coloured_by_state() {
+    if !browser_available() {
+        return;
+    }
+    let _one = ONE_AT_A_TIME.lock().await;
+    let runs = tempfile::tempdir().unwrap();
+    let (server, _sim) = start("tissue", runs.path(), None);
+    let b = open(&server.url()).await;
+    wait_for(
+        &b,
+        "window.__ui && window.__ui.frames > 0 && window.__ui.role === 'controller'",
+        30.0,
+    )
+    .await;
+    b.client
+        .find(Locator::Id("segment"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let state = wait_state(
+        server.addr,
+        |s| !s["cells"].as_array().unwrap().is_empty(),
+        120.0,
+        "cells",
+    )
+    .await;
+    wait_for(&b, "window.__ui.labelsReady", 30.0).await;
+    // The two largest cells.
+    let mut cells = state["cells"].as_array().unwrap().clone();
+    cells.sort_by_key(|c| std::cmp::Reverse(c["area_px"].as_u64().unwrap()));
+    for c in cells.iter().take(2) {
+        click_image(
+            &b,
+            c["centroid_px"][0].as_f64().unwrap(),
+            c["centroid_px"][1].as_f64().unwrap(),
+        )
+        .await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    let state = wait_state(
+        server.addr,
+        |s| s["selected"].as_array().unwrap().len() == 2,
+        30.0,
+        "two cells",
+    )
+    .await;
+    println!(
+        "selected {:?}, refused {:?}",
+        state["selected"], state["preview_refused"]
+    );
+    b.client
+        .find(Locator::Css("#wf-dissect button[type=submit]"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_state(server.addr, |s| s["phase"] == "cutting", 900.0, "cutting").await;
+    tokio::time::sleep(Duration::from_secs(8)).await;
+    screenshot(&b, "dissect_cutting").await;
+    let state = wait_state(
+        server.addr,
+        |s| s["mode"]["mode"] == "idle",
+        1800.0,
+        "the run's end",
+    )
+    .await;
+    println!(
+        "cell states {:?}; ending {:?}",
+        state["cell_states"], state["last_ending"]
+    );
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    screenshot(&b, "dissect_done").await;
+    b.close().await;
+    server.shutdown();
+}
