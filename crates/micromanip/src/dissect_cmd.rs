@@ -116,7 +116,8 @@ pub fn run(args: &DissectArgs) -> Result<()> {
     Ok(())
 }
 
-/// The run folder's files besides the observers' (`trace.csv`, `commands.csv`).
+/// The run folder's files besides the observers' (`trace.csv`, `commands.csv`); also written
+/// by `micromanip serve`.
 pub(crate) fn write_outputs(out: &Path, report: &DissectReport) -> Result<()> {
     write_json(out, "report.json", report)?;
     if let Some(labels) = &report.label_image {

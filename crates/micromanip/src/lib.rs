@@ -20,6 +20,7 @@
 //! - [`dfts`]: `micromanip dfts`, detect, focus, track and servo along a user's path.
 //! - [`rigs`]: the rig every workflow runs on, `--sim` or `--rig rig.toml`, as one type.
 //! - [`devices_cmd`]: `micromanip devices list|probe|jog|check|fake`.
+//! - [`serve`]: `micromanip serve`, the live web page: watch, steer and stop the rig.
 //! - [`html_report`]: a small self-contained HTML report (tables, inline SVG, images).
 
 pub mod bench_cmd;
@@ -49,6 +50,7 @@ pub mod rigs;
 pub mod run_folder;
 pub mod runner;
 pub mod segment_cmd;
+pub mod serve;
 pub mod sim_cmd;
 pub mod survey_cmd;
 pub mod svg_plot;
@@ -89,6 +91,7 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::Replay(args) => record::run(&args),
         cli::Command::Survey(cli::SurveyCommand::Dissect(args)) => survey_cmd::run(&args),
         cli::Command::Devices(command) => devices_cmd::run(command),
+        cli::Command::Serve(args) => serve::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -356,7 +356,9 @@ pub fn demosaic_bilinear(mosaic: &[u8], width: usize, height: usize, pattern: [u
                 out[c] = if c == own {
                     mosaic[y * width + x]
                 } else {
-                    (sum[c] + count[c] / 2).checked_div(count[c]).map_or(0, |v| v as u8)
+                    (sum[c] + count[c] / 2)
+                        .checked_div(count[c])
+                        .map_or(0, |v| v as u8)
                 };
             }
         }
