@@ -34,12 +34,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         ransac_seed: args.seed,
     };
     config.validate().map_err(flag_error)?;
-    let choice = RigChoice::from_flags(
-        args.rig.as_deref(),
-        args.sim.as_deref(),
-        args.seed,
-        args.config.as_deref(),
-    )?;
+    let choice = RigChoice::from_flags(args.rig.as_deref(), args.sim, args.seed, args.config.as_deref())?;
     let mut setup = RigSetup::load(&choice)?;
     let above = args.plane_above_specimen_um;
     if !(above.is_finite() && above >= 0.0) {

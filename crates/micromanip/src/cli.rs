@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use mm_sim::Scene;
 use mm_workflow::calibrate::TrajectoryShape;
 use mm_workflow::deform::DimpleFit;
 use mm_workflow::dfts::{DepthCompensation, FocusStrategy};
@@ -92,8 +93,8 @@ pub enum Command {
 pub struct ServeArgs {
     /// Simulator scene to serve: tissue (40x section: calibrate, track, dissect), dfts or
     /// clutter (5x: calibrate, track, dfts), pipette (40x glass pipette: calibrate, track).
-    #[arg(long, default_value = "tissue")]
-    pub sim: String,
+    #[arg(long, value_enum, default_value_t = SceneArg::Tissue)]
+    pub sim: SceneArg,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
@@ -127,8 +128,8 @@ pub struct ReplayArgs {
 #[derive(Debug, Args)]
 pub struct DeformArgs {
     /// Simulator scene: embryo.
-    #[arg(long)]
-    pub sim: Option<String>,
+    #[arg(long, value_enum)]
+    pub sim: Option<EmbryoSceneArg>,
     /// Folder of frames (PNG or TIFF, in name order) instead of the simulator.
     #[arg(long)]
     pub frames: Option<PathBuf>,
@@ -180,8 +181,8 @@ pub struct DftsArgs {
     #[arg(long)]
     pub path: PathBuf,
     /// Simulator scene: dfts (5x clean dish, the paper's rig) or clutter (5x, debris and blur).
-    #[arg(long, default_value = "dfts")]
-    pub sim: String,
+    #[arg(long, value_enum, default_value_t = SceneArg::Dfts)]
+    pub sim: SceneArg,
     /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
     /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
     #[arg(long, conflicts_with = "sim")]
@@ -246,8 +247,8 @@ pub struct DftsArgs {
 #[derive(Debug, Args)]
 pub struct DissectArgs {
     /// Simulator scene with a section to cut: tissue.
-    #[arg(long, required_unless_present = "rig")]
-    pub sim: Option<String>,
+    #[arg(long, value_enum, required_unless_present = "rig")]
+    pub sim: Option<SceneArg>,
     /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
     /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
     #[arg(long, conflicts_with = "sim")]
@@ -325,8 +326,8 @@ pub struct TrackArgs {
     #[arg(long, conflicts_with = "sim")]
     pub frames: Option<PathBuf>,
     /// Track on the simulator instead: tissue, dfts, clutter or pipette.
-    #[arg(long)]
-    pub sim: Option<String>,
+    #[arg(long, value_enum)]
+    pub sim: Option<SceneArg>,
     /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
     /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
     #[arg(long, conflicts_with_all = ["sim", "frames"])]
@@ -379,8 +380,8 @@ pub struct TrackArgs {
 #[derive(Debug, Args)]
 pub struct FocusArgs {
     /// Self-focus on the simulator: tissue, dfts, clutter or pipette.
-    #[arg(long)]
-    pub sim: Option<String>,
+    #[arg(long, value_enum)]
+    pub sim: Option<SceneArg>,
     /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
     /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
     #[arg(long, conflicts_with_all = ["sim", "stack"])]
@@ -518,8 +519,8 @@ pub struct PlanArgs {
 #[derive(Debug, Args)]
 pub struct CalibrateArgs {
     /// Simulator scene: tissue, dfts, clutter or pipette.
-    #[arg(long, required_unless_present = "rig")]
-    pub sim: Option<String>,
+    #[arg(long, value_enum, required_unless_present = "rig")]
+    pub sim: Option<SceneArg>,
     /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
     /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
     #[arg(long, conflicts_with = "sim")]
@@ -598,8 +599,8 @@ pub struct DetectTipArgs {
 pub struct SceneArgs {
     /// Scene preset: tissue (40x H&E section, steel needle), dfts (5x clean dish),
     /// clutter (5x, heavy blur and debris), pipette (40x, transparent glass pipette).
-    #[arg(long, default_value = "tissue")]
-    pub scene: String,
+    #[arg(long, value_enum, default_value_t = SceneArg::Tissue)]
+    pub scene: SceneArg,
     /// Random seed: the same seed and config give byte-identical frames.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
@@ -739,6 +740,48 @@ pub struct BenchDeformArgs {
     /// Timed passes over the indentation run (81 frames each).
     #[arg(long, default_value_t = 3)]
     pub passes: u32,
+}
+
+/// A simulator scene (`--sim`, `--scene`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SceneArg {
+    /// 40x bright-field H&E section with a steel microneedle (the dissection paper).
+    Tissue,
+    /// 5x clean dish with a microneedle (the DFTS paper's clean condition).
+    Dfts,
+    /// 5x with heavy blur and debris (the DFTS paper's adverse condition).
+    Clutter,
+    /// 40x bath with a transparent glass pipette.
+    Pipette,
+}
+
+impl From<SceneArg> for Scene {
+    fn from(a: SceneArg) -> Self {
+        match a {
+            SceneArg::Tissue => Scene::Tissue,
+            SceneArg::Dfts => Scene::Dfts,
+            SceneArg::Clutter => Scene::Clutter,
+            SceneArg::Pipette => Scene::Pipette,
+        }
+    }
+}
+
+impl From<Scene> for SceneArg {
+    fn from(s: Scene) -> Self {
+        match s {
+            Scene::Tissue => SceneArg::Tissue,
+            Scene::Dfts => SceneArg::Dfts,
+            Scene::Clutter => SceneArg::Clutter,
+            Scene::Pipette => SceneArg::Pipette,
+        }
+    }
+}
+
+/// The embryo microinjection scene (`deform --sim`), not one of the rig scenes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum EmbryoSceneArg {
+    /// Zebrafish embryos held by suction, an injection pipette pressing in (Karimirad et al.).
+    Embryo,
 }
 
 /// A calibration trajectory.
@@ -962,8 +1005,8 @@ pub struct SurveyDissectArgs {
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
     /// Simulator scene with a section to cut.
-    #[arg(long, default_value = "tissue")]
-    pub sim: String,
+    #[arg(long, value_enum, default_value_t = SceneArg::Tissue)]
+    pub sim: SceneArg,
     /// Simulator config laid over the scene's defaults (e.g. a specimen variety).
     #[arg(long)]
     pub config: Option<PathBuf>,

@@ -31,7 +31,7 @@ use mm_workflow::{Ending, NoFocus, NoManipulator, Observers, RealTime, Rig, RigI
 use serde::Serialize;
 use serde_json::{json, Value};
 
-use crate::cli::DeformArgs;
+use crate::cli::{DeformArgs, EmbryoSceneArg};
 use crate::draw::Canvas;
 use crate::html_report::HtmlReport;
 use crate::observers::Terminal;
@@ -130,10 +130,7 @@ fn open_source(args: &DeformArgs) -> Result<(Source, f64, String)> {
     match (&args.sim, &args.frames) {
         (Some(_), Some(_)) => bail!("give either --sim embryo or --frames DIR, not both"),
         (None, None) => bail!("give --sim embryo or --frames DIR"),
-        (Some(scene), None) => {
-            if scene != "embryo" {
-                bail!("--sim {scene:?}: deform runs on the embryo scene only (--sim embryo)");
-            }
+        (Some(EmbryoSceneArg::Embryo), None) => {
             if args.embryos == 0 {
                 bail!("--embryos must be at least 1");
             }

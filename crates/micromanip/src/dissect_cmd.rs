@@ -40,12 +40,7 @@ fn parse_cells(text: &str) -> Result<CellChoice> {
 
 /// Runs `dissect`.
 pub fn run(args: &DissectArgs) -> Result<()> {
-    let choice = RigChoice::from_flags(
-        args.rig.as_deref(),
-        args.sim.as_deref(),
-        args.seed,
-        args.config.as_deref(),
-    )?;
+    let choice = RigChoice::from_flags(args.rig.as_deref(), args.sim, args.seed, args.config.as_deref())?;
     let mut setup = RigSetup::load(&choice)?;
     let Some(sim_config) = setup.sim_config_mut() else {
         bail!(

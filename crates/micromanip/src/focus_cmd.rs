@@ -49,12 +49,7 @@ fn run_sim(args: &FocusArgs) -> Result<()> {
             config.speed_um_per_s
         );
     }
-    let choice = RigChoice::from_flags(
-        args.rig.as_deref(),
-        args.sim.as_deref(),
-        args.seed,
-        args.config.as_deref(),
-    )?;
+    let choice = RigChoice::from_flags(args.rig.as_deref(), args.sim, args.seed, args.config.as_deref())?;
     let mut setup = RigSetup::load(&choice)?;
     if let Some(sim_config) = setup.sim_config_mut() {
         sim_config.manipulator.start_focus_offset_um = args.start_offset_um;

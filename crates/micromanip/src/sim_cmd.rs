@@ -32,7 +32,7 @@ struct TruthRow {
 
 /// The scene and configuration named by the arguments, validated.
 pub fn load_config(args: &SceneArgs) -> Result<(Scene, SimConfig)> {
-    let scene = Scene::from_name(&args.scene).context("--scene")?;
+    let scene = Scene::from(args.scene);
     let config = match &args.config {
         Some(path) => SimConfig::load(scene, path)?,
         None => SimConfig::for_scene(scene),

@@ -298,7 +298,7 @@ fn chart(rows: &[SeedRow]) -> String {
 pub fn run(args: &SurveyDissectArgs) -> Result<()> {
     let seeds = parse_seeds(&args.seeds)?;
     let scene_args = SceneArgs {
-        scene: args.sim.clone(),
+        scene: args.sim,
         seed: seeds[0],
         config: args.config.clone(),
     };

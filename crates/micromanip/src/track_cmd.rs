@@ -114,12 +114,7 @@ pub fn run(args: &TrackArgs) -> Result<()> {
         }
         (None, scene, rig) if scene.is_some() || rig.is_some() => {
             let kind: MotionKind = args.motion.into();
-            let choice = RigChoice::from_flags(
-                rig.as_deref(),
-                scene.as_deref(),
-                args.seed,
-                args.config.as_deref(),
-            )?;
+            let choice = RigChoice::from_flags(rig.as_deref(), *scene, args.seed, args.config.as_deref())?;
             let setup = RigSetup::load(&choice)?;
             inputs.extend(setup.inputs());
             let mut rig = setup.open(Vec::new())?.rig;

@@ -76,7 +76,12 @@ fn bad_config_values_name_key_value_range_and_file() {
     ]);
     assert!(stderr(&o).contains("/no/such/file.toml"), "{}", stderr(&o));
     let o = micromanip(&["sim", "render", "--scene", "brain", "--out", "x.png"]);
-    assert!(stderr(&o).contains("unknown scene \"brain\""), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("invalid value 'brain' for '--scene")
+            && stderr(&o).contains("possible values: tissue, dfts, clutter, pipette"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]
@@ -361,7 +366,10 @@ fn track_on_a_recorded_sequence_uses_its_truth_and_explains_bad_input() {
             vec!["track", "--frames", "/no/such/dir", "--out", "x"],
             "/no/such/dir",
         ),
-        (vec!["track", "--sim", "brain", "--out", "x"], "unknown scene"),
+        (
+            vec!["track", "--sim", "brain", "--out", "x"],
+            "invalid value 'brain' for '--sim",
+        ),
     ] {
         let o = micromanip(&args);
         assert!(!o.status.success(), "{args:?}");

@@ -97,7 +97,12 @@ fn bad_input_names_what_is_wrong() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("--sim embryo or --frames"), "{}", stderr(&o));
     let o = micromanip(&["deform", "--sim", "tissue", "--out", &out]);
-    assert!(stderr(&o).contains("embryo scene only"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("invalid value 'tissue' for '--sim")
+            && stderr(&o).contains("possible values: embryo"),
+        "{}",
+        stderr(&o)
+    );
     let frames = dir.path().join("frames");
     std::fs::create_dir(&frames).unwrap();
     let o = micromanip(&["deform", "--frames", frames.to_str().unwrap(), "--out", &out]);

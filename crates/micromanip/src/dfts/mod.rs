@@ -51,7 +51,7 @@ pub fn run(args: &DftsArgs) -> Result<()> {
     )?;
     let choice = RigChoice::from_flags(
         args.rig.as_deref(),
-        Some(&args.sim),
+        Some(args.sim),
         args.seed,
         args.config.as_deref(),
     )?;

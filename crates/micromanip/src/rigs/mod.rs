@@ -37,7 +37,7 @@ use mm_workflow::{NoManipulator, RealTime, Rig, RigInfo};
 use self::devices::{AnyCamera, AnyFocus, AnyManipulator, DriverArm, SharedDriver};
 use self::file::{CameraKind, FocusKind, ManipulatorKind, RigFile, ToolName};
 use self::tether::{FakeDisturbance, FakePace, TetheredCamera};
-use crate::cli::SceneArgs;
+use crate::cli::{SceneArg, SceneArgs};
 use crate::sim_cmd::load_config;
 
 /// Every command's rig type.
@@ -56,7 +56,7 @@ impl RigChoice {
     /// From a command's flags: `--rig` wins (clap makes the two exclusive), else the scene.
     pub fn from_flags(
         rig: Option<&Path>,
-        scene: Option<&str>,
+        scene: Option<SceneArg>,
         seed: u64,
         config: Option<&Path>,
     ) -> Result<Self> {
@@ -68,7 +68,7 @@ impl RigChoice {
                 Ok(RigChoice::File(path.to_path_buf()))
             }
             (None, Some(scene)) => Ok(RigChoice::Sim(SceneArgs {
-                scene: scene.to_owned(),
+                scene,
                 seed,
                 config: config.map(Path::to_path_buf),
             })),
@@ -103,7 +103,12 @@ impl RigSetup {
                 let rig = RigFile::load(path)?;
                 let (scene, sim_config, seed) = if rig.camera.kind == CameraKind::Sim {
                     let args = SceneArgs {
-                        scene: rig.camera.scene.clone().unwrap_or_else(|| "tissue".into()),
+                        scene: match &rig.camera.scene {
+                            Some(name) => Scene::from_name(name)
+                                .with_context(|| format!("camera.scene: {}", path.display()))?
+                                .into(),
+                            None => SceneArg::Tissue,
+                        },
                         seed: rig.camera.seed.unwrap_or(7),
                         config: rig.camera.config.clone(),
                     };

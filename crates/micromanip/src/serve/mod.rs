@@ -336,7 +336,7 @@ pub fn run(args: &ServeArgs) -> Result<()> {
         )
     })?;
     let scene = SceneArgs {
-        scene: args.sim.clone(),
+        scene: args.sim,
         seed: args.seed,
         config: args.config.clone(),
     };
@@ -353,7 +353,7 @@ pub fn run(args: &ServeArgs) -> Result<()> {
     println!(
         "micromanip serve: {} on the simulator (scene {}, seed {})",
         server.url(),
-        args.sim,
+        Scene::from(args.sim).name(),
         args.seed
     );
     if server.token.is_some() {
