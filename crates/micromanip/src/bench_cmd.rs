@@ -1,5 +1,5 @@
 //! `micromanip bench ...`: one JSON line per timed operation, in the format of
-//! `../shared/bench/` (`op`, `size`, `median_us`, `min_us`, `reps`, `threads`), so results join
+//! `bench/baselines/` (`op`, `size`, `median_us`, `min_us`, `reps`, `threads`), so results join
 //! with the OpenCV baselines on (op, size, threads).
 
 use std::path::Path;
@@ -73,13 +73,13 @@ pub fn run(command: BenchCommand) -> Result<()> {
     }
 }
 
-/// The baseline inputs' `manifest.json` in `dir` (written by `../shared/bench/make_inputs.py`);
+/// The baseline inputs' `manifest.json` in `dir` (written by `bench/baselines/make_inputs.py`);
 /// errors name the file.
 pub(crate) fn read_manifest(dir: &Path) -> Result<serde_json::Value> {
     let path = dir.join("manifest.json");
     let text = std::fs::read_to_string(&path).with_context(|| {
         format!(
-            "cannot read {} (run ../shared/bench/make_inputs.py DIR)",
+            "cannot read {} (run bench/baselines/make_inputs.py DIR)",
             path.display()
         )
     })?;

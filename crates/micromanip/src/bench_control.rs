@@ -1,4 +1,4 @@
-//! `micromanip bench control`: the MPC step (eq. 14) on the problem of `../shared/bench/`
+//! `micromanip bench control`: the MPC step (eq. 14) on the problem of `bench/baselines/`
 //! (`make_inputs.py`'s `mpc` entry in `manifest.json`, reference `mpc_ref.csv`), timed as
 //! `baseline_cv.py` times OSQP: a warm-up pass, then passes of the 300-step closed loop
 //! `x ← x + Δt·u₀`, each step (update + solve) timed on its own.

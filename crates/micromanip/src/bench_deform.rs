@@ -5,7 +5,7 @@
 //! β 0.1, γ 0.01, w_edge 1, max move 1 px, convergence 0.1), timed as scikit-image's
 //! `active_contour` is: field set-up and iterations, not the Gaussian smoothing.
 //!
-//! Lines (JSON, as `../shared/bench/`): `deform/pipeline/total` and
+//! Lines (JSON, as `bench/baselines/`): `deform/pipeline/total` and
 //! `deform/pipeline/{pipette_detection,enhancement,tracking,dimple}` (medians over every
 //! frame but each pass's first, which builds the template and fits the circle on the whole
 //! frame: that one is `deform/pipeline/first_frame`), and `snake/skimage_mode/converge0.1`

@@ -1,5 +1,5 @@
 //! `micromanip bench vision`: times mm-vision's per-frame operations on a folder of frames and
-//! a template, the way `../shared/bench/baseline_cv.py` times OpenCV's, and prints one JSON line
+//! a template, the way `bench/baselines/baseline_cv.py` times OpenCV's, and prints one JSON line
 //! per operation (`op`, `size`, `median_us`, `min_us`, `reps`, `threads`), so the two sides join
 //! on (op, size, threads). On Linux, timed loops of 100 ms or more also get `cpu_wall`, process
 //! CPU time over wall time: below 1 the process was descheduled (another load on the machine).

@@ -688,9 +688,9 @@ pub enum BenchCommand {
         reps: u32,
     },
     /// Time the vision operations on a recorded sequence and a template, with op names as in
-    /// `../shared/bench/` so the lines join with the OpenCV baselines on (op, size, threads).
+    /// `bench/baselines/` so the lines join with the OpenCV baselines on (op, size, threads).
     Vision(BenchVisionArgs),
-    /// Time the MPC step (eq. 14) on the MPC problem of `../shared/bench/` (manifest.json and
+    /// Time the MPC step (eq. 14) on the MPC problem of `bench/baselines/` (manifest.json and
     /// mpc_ref.csv), beside the proportional servo; JSON lines like `bench vision`.
     Control(BenchControlArgs),
 }
@@ -699,7 +699,7 @@ pub enum BenchCommand {
 #[derive(Debug, Args)]
 pub struct BenchControlArgs {
     /// Folder with `manifest.json` (its `mpc` entry) and the reference CSV, as
-    /// `../shared/bench/make_inputs.py` writes it.
+    /// `bench/baselines/make_inputs.py` writes it.
     #[arg(long)]
     pub inputs: PathBuf,
     /// Timed passes of the closed loop (at least 3), after one warm-up pass.
@@ -713,7 +713,7 @@ pub struct BenchControlArgs {
 /// `micromanip bench vision ...`
 #[derive(Debug, Args)]
 pub struct BenchVisionArgs {
-    /// Folder of frames (PNG/TIFF, as `sim record` or `../shared/bench/make_inputs.py` write).
+    /// Folder of frames (PNG/TIFF, as `sim record` or `bench/baselines/make_inputs.py` write).
     #[arg(long)]
     pub frames: PathBuf,
     /// Template image (e.g. a 64x64 crop at the tip).
@@ -730,7 +730,7 @@ pub struct BenchVisionArgs {
 /// `micromanip bench deform ...`
 #[derive(Debug, Args)]
 pub struct BenchDeformArgs {
-    /// The baseline inputs (../shared/bench/make_inputs.py): embryo_400x400.png and
+    /// The baseline inputs (bench/baselines/make_inputs.py): embryo_400x400.png and
     /// manifest.json for the Snake line; without it only the pipeline lines are printed.
     #[arg(long)]
     pub inputs: Option<PathBuf>,

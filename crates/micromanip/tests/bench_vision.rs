@@ -1,5 +1,5 @@
 //! `micromanip bench vision` on a tiny recorded sequence: one JSON line per operation, named as
-//! in `shared/bench/baseline_cv.py`, and clear errors for arguments it cannot use.
+//! in `bench/baselines/baseline_cv.py`, and clear errors for arguments it cannot use.
 
 #![allow(clippy::unwrap_used)] // test code: a panic is the failure report
 
@@ -175,7 +175,7 @@ fn bench_vision_refuses_threads_missing_folders_and_oversized_templates() {
     assert!(e.contains("larger than the 160x128 frames"), "{e}");
 }
 
-/// `bench control` on the MPC problem of `../shared/bench/` (its reference CSV is copied in
+/// `bench control` on the MPC problem of `bench/baselines/` (its reference CSV is copied in
 /// mm-control's test data; the manifest entry is written here as `make_inputs.py` writes it).
 /// The closed loop's mean tracking error must equal OSQP's on the same problem (5.7086 µm in
 /// `baseline_cv.py`'s accuracy line, OSQP at eps 1e-4).

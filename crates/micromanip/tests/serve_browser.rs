@@ -83,7 +83,7 @@ async fn open(url: &str) -> Browser {
     }
     let profile = tempfile::tempdir().unwrap();
     // As root Chromium needs --no-sandbox; the rest keeps it off the network and quiet
-    // (ui-and-interop.md, DESIGN.md).
+    // (docs/reference/ui-and-interop.md, DESIGN.md).
     let args = [
         "--headless",
         "--no-sandbox",

@@ -7,7 +7,7 @@
 //! - `snake_skimage`: the scikit-image-compatible Snake on the benchmark's 400×400 embryo
 //!   frame (the fixture of `tests/snake_matches_skimage.rs`): `field` builds the force
 //!   (sobel + quadratic spline), `converge` runs the 55 iterations to convergence, `total` both
-//!   — the scope of `snake/active_contour/converge0.1` in `shared/bench/baseline_cv.py`.
+//!   — the scope of `snake/active_contour/converge0.1` in `bench/baselines/baseline_cv.py`.
 //!
 //! Run: `CARGO_TARGET_DIR=/tmp/target-b cargo bench -p mm-deform --bench bench_deform`. The
 //! allocation profiler shows the steady-state tracking frame allocates nothing.

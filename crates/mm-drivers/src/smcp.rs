@@ -454,7 +454,7 @@ mod tests {
         }
     }
 
-    /// Golden bytes written out by hand from the layout in `smcp1.h` (§2 of hardware.md).
+    /// Golden bytes written out by hand from the layout in `smcp1.h` (§2 of docs/reference/hardware.md).
     #[test]
     fn get_positions_request_has_the_documented_bytes() {
         let f = Frame::new(header(

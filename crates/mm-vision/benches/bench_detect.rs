@@ -1,7 +1,7 @@
 //! Cost of tip detection at the DFTS camera size (1280×1024), single thread.
 //!
 //! Budgets: the motion-cue detector ≤ 3 ms a frame (OpenCV's `absdiff` + `cornerHarris` +
-//! `argmax` ≈ 6 ms on this kind of machine, `/work/shared/bench`); the 5×5 blur near OpenCV's
+//! `argmax` ≈ 6 ms on this kind of machine, `bench/baselines`); the 5×5 blur near OpenCV's
 //! 0.3–0.6 ms. Inputs are simulator frames of the clean DFTS scene with the needle moving (and,
 //! for the high-magnification preset, of the 40x tissue scene), built here; the detector is fed
 //! them in order, cycling, as a camera would.

@@ -1,7 +1,7 @@
 //! Template matching benchmarks, on the inputs OpenCV is timed on by
-//! `shared/bench/baseline_cv.py` (`match_template_*`): a 1280×1024 tissue-like bright-field
+//! `bench/baselines/baseline_cv.py` (`match_template_*`): a 1280×1024 tissue-like bright-field
 //! frame with a dark tapered needle, and the 64×64 template cut around the needle tip in frame 0.
-//! The scene model mirrors `shared/bench/make_inputs.py` (vignetted illumination, band-limited
+//! The scene model mirrors `bench/baselines/make_inputs.py` (vignetted illumination, band-limited
 //! texture, cells with membranes and nuclei, the needle with its halo, blur, gain and noise),
 //! built here deterministically from fixed seeds rather than read from its PNGs.
 //!

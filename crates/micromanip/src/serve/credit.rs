@@ -2,7 +2,7 @@
 //! a frame only against a credit, and always the newest one. A client asks for the next frame
 //! (`{"cmd":"ready"}`) when it has drawn the last, so a slow client skips frames instead of
 //! building a queue anywhere (the lesson of Micro-Manager's live mode: show the last image, never
-//! a queue of them; ui-and-interop.md A.2).
+//! a queue of them; docs/reference/ui-and-interop.md A.2).
 //!
 //! The newest frame lives in one slot (a `tokio::sync::watch`), written by the encoder and read
 //! by every client's task; [`Credit`] is the per-client decision, kept free of I/O so it is

@@ -5,7 +5,7 @@ use jpeg_encoder::{ColorType, Encoder};
 use mm_core::{Frame, Pixels};
 
 /// Quality of the live view: 80 keeps the needle's edge and the cells' texture, ~75 KB and
-/// ~6 ms a 1280x1024 grey frame (ui-and-interop.md A.5); below 90 the encoder subsamples colour
+/// ~6 ms a 1280x1024 grey frame (docs/reference/ui-and-interop.md A.5); below 90 the encoder subsamples colour
 /// 4:2:0.
 pub const LIVE_QUALITY: u8 = 80;
 

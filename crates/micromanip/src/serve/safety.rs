@@ -7,7 +7,7 @@
 //! and refuses every later move. Only a deliberate reset releases it: confirmed in a dialog,
 //! with no run still ending and the tool at rest ([`Safety::reset`]). This is not a
 //! safety-rated emergency stop: the rig's own e-stop stays the safety function
-//! (ui-and-interop.md A.6).
+//! (docs/reference/ui-and-interop.md A.6).
 //!
 //! ## Confirmations
 //! A manual move is carried out at once when it is small and stays where the calibration holds

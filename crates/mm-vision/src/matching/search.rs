@@ -455,7 +455,7 @@ mod tests {
         }
     }
 
-    /// Deterministic scenes like the benchmark's (`shared/bench/make_inputs.py`): band-limited
+    /// Deterministic scenes like the benchmark's (`bench/baselines/make_inputs.py`): band-limited
     /// tissue texture, cells with dark membranes, a dark tapered needle, sensor noise.
     mod scenes {
         /// SplitMix64.
