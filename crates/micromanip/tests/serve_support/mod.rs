@@ -24,7 +24,7 @@ fn secs(seconds: f64) -> Duration {
 /// A server on the simulator's `scene` (seed 7), run folders in `runs`.
 pub fn start(scene: &str, runs: &Path, token: Option<&str>) -> (Server, Simulator) {
     let args = SceneArgs {
-        scene: scene.into(),
+        scene: mm_sim::Scene::from_name(scene).unwrap().into(),
         seed: 7,
         config: None,
     };
