@@ -12,6 +12,42 @@ use mm_workflow::focus::Measure;
 use mm_workflow::follow::{DetectorKind, ToolKind};
 use mm_workflow::servo::PathController;
 
+/// Parses `args` (the first is the program name). Every option that takes a value accepts a
+/// negative number as that value (`--seed -1` is then refused by the seed's own parser, naming
+/// the flag, and `--fps -5` by the command's range check), where clap alone would take `-1` for
+/// an unknown flag.
+pub fn parse_from<I, T>(args: I) -> Result<Cli, clap::Error>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let command = negative_numbers_as_values(<Cli as clap::CommandFactory>::command());
+    let matches = command.try_get_matches_from(args)?;
+    <Cli as clap::FromArgMatches>::from_arg_matches(&matches)
+}
+
+/// A finite number above zero (a rate, a size).
+fn positive_finite(text: &str) -> Result<f64, String> {
+    let v: f64 = text.parse().map_err(|e| format!("{e}"))?;
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("{v} is not a finite number above zero"))
+    }
+}
+
+fn negative_numbers_as_values(command: clap::Command) -> clap::Command {
+    command
+        .mut_args(|a| {
+            if a.get_action().takes_values() {
+                a.allow_negative_numbers(true)
+            } else {
+                a
+            }
+        })
+        .mut_subcommands(negative_numbers_as_values)
+}
+
 /// Vision-guided robotic micromanipulation under a microscope. With no hardware attached, every
 /// command runs on the built-in simulated rig.
 #[derive(Debug, Parser)]
@@ -198,17 +234,17 @@ pub struct DftsArgs {
     #[arg(long, value_enum, default_value_t = ControllerArg::Pservo)]
     pub controller: ControllerArg,
     /// Path speed along the segments, µm/s.
-    #[arg(long, default_value_t = 25.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 25.0)]
     pub speed_um_per_s: f64,
     /// Gain of the proportional servo, 1/s.
-    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 10.0)]
     pub gain_per_s: f64,
     /// MPC horizon, control periods (camera frames).
     #[arg(long, default_value_t = 20)]
     pub horizon: usize,
     /// The tip starts this far above (+) or below (−) the focal plane, µm (the paper's
     /// self-focus trial: 375).
-    #[arg(long, default_value_t = 375.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 375.0)]
     pub start_offset_um: f64,
     /// Self-focus search: bracket (coarse bracket, then a fitted focus curve, tenengrad) or
     /// dfts (the paper's Table I on the histogram variance; it often stops far from focus, 23
@@ -220,7 +256,7 @@ pub struct DftsArgs {
     #[arg(long, value_enum, default_value_t = DepthArg::Step)]
     pub depth_compensation: DepthArg,
     /// On an early stop, lift the tool this far, µm.
-    #[arg(long, default_value_t = 100.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 100.0)]
     pub lift_um: f64,
     /// Simulator fault injection, to exercise the safe exit: KIND@FRAME or KIND@PHASE:FRAME latches a
     /// manipulator fault (timeout, disconnected, limit-switch, other) at that frame of the
@@ -229,7 +265,7 @@ pub struct DftsArgs {
     pub sim_fault: Option<String>,
     /// Simulator disturbance, to exercise the lost-tip stop: DZ@FRAME or DZ@PHASE:FRAME moves the focal
     /// plane by DZ µm at that frame of the phase (a bumped focus knob; default phase: servo).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     pub sim_defocus_um: Option<String>,
     /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
     /// large: a lossless PNG per frame).
@@ -275,10 +311,10 @@ pub struct DissectArgs {
     #[arg(long, value_enum)]
     pub trial: Option<TrialArg>,
     /// Side of the trial rectangle or diameter of its circle, µm.
-    #[arg(long, default_value_t = 50.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 50.0)]
     pub trial_size_um: f64,
     /// Path speed of the reference on straight stretches, µm/s.
-    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 10.0)]
     pub speed_um_per_s: f64,
     /// MPC horizon, control periods (camera frames).
     #[arg(long, default_value_t = 20)]
@@ -288,10 +324,10 @@ pub struct DissectArgs {
     #[arg(long, value_enum, default_value_t = ControllerArg::Mpc)]
     pub controller: ControllerArg,
     /// Gain of the proportional servo, 1/s.
-    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 10.0)]
     pub gain_per_s: f64,
     /// Clearance kept between the groove and the cell, µm (as `plan`).
-    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 1.0)]
     pub clearance_um: f64,
     /// Simulator fault injection, to exercise the safe exit: KIND@FRAME or KIND@PHASE:FRAME latches a
     /// manipulator fault (timeout, disconnected, limit-switch, other) at that frame of the
@@ -300,11 +336,11 @@ pub struct DissectArgs {
     pub sim_fault: Option<String>,
     /// Simulator disturbance, to exercise the lost-tip stop: DZ@FRAME or DZ@PHASE:FRAME moves the focal
     /// plane by DZ µm at that frame of the phase (default phase: cutting).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     pub sim_defocus_um: Option<String>,
     /// Cutting depth: the tip this far below the section's top, µm (default 1.5: the slot
     /// the tilted needle ploughs behind its apex grows with depth and damages the cell).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     pub depth_um: Option<f64>,
     /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
     /// large: a lossless PNG per frame).
@@ -345,10 +381,10 @@ pub struct TrackArgs {
     #[arg(long, default_value_t = 300)]
     pub count: u64,
     /// Simulator motion size, µm (default: 30 % of the view).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     pub size_um: Option<f64>,
     /// Simulator path speed, µm/s (default: the motion's size per 2 s).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     pub speed_um_per_s: Option<f64>,
     /// How the tip is found to start tracking: motion-cue (the tool must move), geometric
     /// (one frame), template (needs --template).
@@ -361,9 +397,10 @@ pub struct TrackArgs {
     /// pipette, whose apex is faint near focus).
     #[arg(long, value_enum, default_value_t = ToolArg::Steel)]
     pub tool: ToolArg,
-    /// Frame rate of a recorded sequence without truth.json, for timestamps.
-    #[arg(long, default_value_t = 30.0)]
-    pub fps: f64,
+    /// Frame rate of a recorded sequence without truth.json, for timestamps (default 30; a
+    /// sequence's truth.json gives its own).
+    #[arg(long, requires = "frames", value_parser = positive_finite)]
+    pub fps: Option<f64>,
     /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
     /// large: a lossless PNG per frame).
     #[arg(long)]
@@ -396,9 +433,10 @@ pub struct FocusArgs {
     /// Simulator config (TOML over the scene's defaults).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Simulator: the tip starts this far above (+) or below (−) the focal plane, µm.
-    #[arg(long, default_value_t = 375.0, allow_negative_numbers = true)]
-    pub start_offset_um: f64,
+    /// Simulator: the tip starts this far above (+) or below (−) the focal plane, µm
+    /// (default: 375 at 5x, the DFTS paper's trial; 8 at 40x, five depths of field).
+    #[arg(long)]
+    pub start_offset_um: Option<f64>,
     /// Search: bracket (coarse bracket, then a fitted focus curve; fewer moves) or dfts (the
     /// DFTS paper's Table I).
     #[arg(long, value_enum, default_value_t = FocusSearchArg::Bracket)]
@@ -411,7 +449,7 @@ pub struct FocusArgs {
     #[arg(long, value_enum, default_value_t = ToolArg::Steel)]
     pub tool: ToolArg,
     /// Actuation speed the reported time is computed at, µm/s (the DFTS paper: 125).
-    #[arg(long, default_value_t = 125.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 125.0)]
     pub speed_um_per_s: f64,
     /// Stack: only files whose names start with this (several stacks in one folder).
     #[arg(long, default_value = "")]
@@ -444,13 +482,13 @@ pub struct SegmentArgs {
     #[arg(long, value_enum, default_value_t = TargetArg::Cells)]
     pub target: TargetArg,
     /// Cells: the image's pixel size, µm (default: the simulator's 40x, 0.203).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     pub um_per_px: Option<f64>,
     /// Cells: typical cell diameter, µm (default 35).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     pub cell_diameter_um: Option<f64>,
     /// Nuclei: nucleus radius, px (default: estimated from the image).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     pub nucleus_radius_px: Option<f64>,
     /// Replace an existing output file.
     #[arg(long)]
@@ -496,16 +534,16 @@ pub struct PlanArgs {
     #[arg(long)]
     pub calib: Option<PathBuf>,
     /// Pixel size, µm (needed without --calib).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     pub um_per_px: Option<f64>,
     /// Width of the needle's groove in the section, µm.
-    #[arg(long, default_value_t = 1.12, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 1.12)]
     pub needle_width_um: f64,
     /// Clearance kept between the groove and the cell, µm.
-    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 1.0)]
     pub clearance_um: f64,
     /// Tightest turn the needle can follow, radius in µm.
-    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 2.0)]
     pub min_turn_radius_um: f64,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
@@ -528,7 +566,7 @@ pub struct CalibrateArgs {
     /// The calibration plane (focal plane, and the tip in it) this far above the specimen's
     /// top, µm, so the tip does not cut while calibrating; overrides the config's focal plane
     /// and tip start.
-    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 1.0)]
     pub plane_above_specimen_um: f64,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
@@ -540,17 +578,17 @@ pub struct CalibrateArgs {
     #[arg(long, value_enum, default_value_t = TrajectoryArg::Rectangle)]
     pub trajectory: TrajectoryArg,
     /// Step between calibration points, µm; shrunk so the trajectory fits the view.
-    #[arg(long, default_value_t = 50.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 50.0)]
     pub step_um: f64,
     /// Path speed of the moves, µm/s (default: half the view per second).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long)]
     pub speed_um_per_s: Option<f64>,
     /// Frames to wait after a move has ended before measuring.
     #[arg(long, default_value_t = 15)]
     pub settle_frames: u32,
     /// Every point is approached from this far below it in x and y, µm, so the backlash is
     /// taken up the same way each time (0: move straight there).
-    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 5.0)]
     pub approach_um: f64,
     /// Still frames whose tip measurements are averaged per point.
     #[arg(long, default_value_t = 5)]
@@ -592,6 +630,22 @@ pub struct DetectTipArgs {
     /// pipette, whose apex is faint near focus).
     #[arg(long, value_enum, default_value_t = ToolArg::Steel)]
     pub tool: ToolArg,
+    /// The least confidence (0 to 1) that counts as a tip found. Below it the command fails
+    /// (exit 1) and names the best candidate. The detectors' confidences: geometric, the tool's
+    /// contrast to noise and elongation (a visible tool scores 0.8 to 1, an empty or textured
+    /// frame under 0.1); template, the NCC peak; motion-cue, the silhouette fit's quality.
+    #[arg(long, default_value_t = 0.3, value_parser = unit_interval)]
+    pub min_confidence: f64,
+}
+
+/// A number from 0 to 1.
+fn unit_interval(text: &str) -> Result<f64, String> {
+    let v: f64 = text.parse().map_err(|e| format!("{e}"))?;
+    if (0.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v} is not between 0 and 1"))
+    }
 }
 
 /// Options shared by every simulator command.
@@ -614,9 +668,12 @@ pub struct SceneArgs {
 pub enum SimCommand {
     /// Print the scene's configuration as TOML, every key documented with its range.
     Config {
-        /// Scene and overrides.
-        #[command(flatten)]
-        scene: SceneArgs,
+        /// Scene preset: tissue, dfts, clutter, pipette, or embryo (`deform`'s scene).
+        #[arg(long, value_enum, default_value_t = ConfigSceneArg::Tissue)]
+        scene: ConfigSceneArg,
+        /// TOML file laid over the scene's defaults, checked and printed in full.
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
     /// Render one frame to a PNG.
     Render {
@@ -627,7 +684,7 @@ pub enum SimCommand {
         #[arg(long)]
         out: PathBuf,
         /// Raise the tip this far above the focal plane before rendering, µm.
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        #[arg(long, default_value_t = 0.0)]
         focus_offset_um: f64,
         /// Replace an existing file.
         #[arg(long)]
@@ -643,15 +700,15 @@ pub enum SimCommand {
         /// Tool motion: line, square, circle, still, steps.
         #[arg(long, value_enum, default_value_t = MotionArg::Square)]
         motion: MotionArg,
-        /// Number of frames.
+        /// Number of frames (at most 108000, an hour at 30 frames/s).
         #[arg(long, default_value_t = 300)]
         frames: u64,
         /// Size of the motion (line length, square side, circle diameter, grid side), µm;
         /// default: 40 % of the smaller side of the field of view.
-        #[arg(long, allow_negative_numbers = true)]
+        #[arg(long)]
         size_um: Option<f64>,
         /// Path speed, µm/s; default: the motion's size per second.
-        #[arg(long, allow_negative_numbers = true)]
+        #[arg(long)]
         speed_um_per_s: Option<f64>,
         /// Points per side of the `steps` grid.
         #[arg(long, default_value_t = 4)]
@@ -661,7 +718,7 @@ pub enum SimCommand {
         settle_frames: u32,
         /// Start the tip this far above (+) or below (−) its scene default height, µm
         /// (tissue: 10 µm above the focal plane, clear of the section).
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        #[arg(long, default_value_t = 0.0)]
         focus_offset_um: f64,
         /// Output folder (must not exist, or be empty, unless --overwrite).
         #[arg(long)]
@@ -775,6 +832,21 @@ impl From<Scene> for SceneArg {
             Scene::Pipette => SceneArg::Pipette,
         }
     }
+}
+
+/// Every scene with a configuration (`sim config --scene`): the rig scenes and `embryo`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ConfigSceneArg {
+    /// 40x bright-field H&E section with a steel microneedle.
+    Tissue,
+    /// 5x clean dish with a microneedle.
+    Dfts,
+    /// 5x with heavy blur and debris.
+    Clutter,
+    /// 40x bath with a transparent glass pipette.
+    Pipette,
+    /// Embryo microinjection (`deform --sim embryo`).
+    Embryo,
 }
 
 /// The embryo microinjection scene (`deform --sim`), not one of the rig scenes.
@@ -1020,7 +1092,7 @@ pub struct SurveyDissectArgs {
     #[arg(long, default_value_t = 3)]
     pub max_cells: usize,
     /// Path speed, µm/s.
-    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 10.0)]
     pub speed_um_per_s: f64,
     /// The path follower.
     #[arg(long, value_enum, default_value_t = ControllerArg::Mpc)]

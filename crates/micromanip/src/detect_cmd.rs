@@ -57,7 +57,19 @@ pub fn run(args: &DetectTipArgs) -> Result<()> {
     let Some(d) = detection else {
         bail!("no tool tip found in {}", args.image.display());
     };
+    if d.confidence < args.min_confidence {
+        bail!(
+            "no tool tip found in {}: the best candidate, ({:.1}, {:.1}) px, has confidence {:.3}, \
+             below --min-confidence {}",
+            args.image.display(),
+            d.position.x,
+            d.position.y,
+            d.confidence,
+            args.min_confidence
+        );
+    }
     let json = serde_json::json!({
+        "status": "found",
         "x_px": (d.position.x * 1000.0).round() / 1000.0,
         "y_px": (d.position.y * 1000.0).round() / 1000.0,
         "confidence": (d.confidence * 1000.0).round() / 1000.0,

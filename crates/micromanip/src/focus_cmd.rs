@@ -18,6 +18,13 @@ use crate::rigs::{RigChoice, RigSetup};
 use crate::run_folder::RunFolder;
 use crate::runner::{cancel_on_interrupt, conclude, failure_reason, flag_error, write_json};
 
+/// From this magnification on, the default start is a few depths of field from focus.
+const HIGH_MAGNIFICATION: f64 = 10.0;
+/// The DFTS paper's self-focus trial starts 375 µm from focus (5x).
+const DFTS_TRIAL_OFFSET_UM: f64 = 375.0;
+/// At 40x (depth of field ~1.6 µm) five depths of field.
+const HIGH_MAGNIFICATION_OFFSET_UM: f64 = 8.0;
+
 /// Runs `focus`.
 pub fn run(args: &FocusArgs) -> Result<()> {
     match (&args.sim, &args.stack, &args.rig) {
@@ -31,11 +38,8 @@ pub fn run(args: &FocusArgs) -> Result<()> {
 }
 
 fn run_sim(args: &FocusArgs) -> Result<()> {
-    if !args.start_offset_um.is_finite() {
-        bail!(
-            "--start-offset-um must be a number of µm, not {}",
-            args.start_offset_um
-        );
+    if let Some(offset) = args.start_offset_um.filter(|o| !o.is_finite()) {
+        bail!("--start-offset-um must be a number of µm, not {offset}");
     }
     let config = FocusConfig {
         strategy: args.strategy.into(),
@@ -51,8 +55,20 @@ fn run_sim(args: &FocusArgs) -> Result<()> {
     }
     let choice = RigChoice::from_flags(args.rig.as_deref(), args.sim, args.seed, args.config.as_deref())?;
     let mut setup = RigSetup::load(&choice)?;
-    if let Some(sim_config) = setup.sim_config_mut() {
-        sim_config.manipulator.start_focus_offset_um = args.start_offset_um;
+    match setup.sim_config_mut() {
+        Some(sim_config) => {
+            sim_config.manipulator.start_focus_offset_um =
+                args.start_offset_um
+                    .unwrap_or(if sim_config.optics.magnification < HIGH_MAGNIFICATION {
+                        DFTS_TRIAL_OFFSET_UM
+                    } else {
+                        HIGH_MAGNIFICATION_OFFSET_UM
+                    });
+        }
+        None if args.start_offset_um.is_some() => {
+            bail!("--start-offset-um places the simulator's tip; on a rig without the simulator's camera the tool starts where it is")
+        }
+        None => {}
     }
     let Some(out) = &args.out else {
         bail!("--sim and --rig need --out DIR for the report");

@@ -6,10 +6,11 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use mm_core::{Frame, LabelImage, PixelFormat};
 use mm_rig::{Camera, Guarded, Manipulator};
+use mm_sim::embryo::EmbryoConfig;
 use mm_sim::motions::{MotionKind, MotionPlan, MotionScript};
 use mm_sim::{Scene, SimConfig, Simulator};
 
-use crate::cli::{SceneArgs, SimCommand};
+use crate::cli::{ConfigSceneArg, SceneArg, SceneArgs, SimCommand};
 use crate::output::{check_file, prepare_dir, write_labels_png, write_png};
 
 /// Share of the smaller side of the view a default motion spans.
@@ -43,8 +44,33 @@ pub fn load_config(args: &SceneArgs) -> Result<(Scene, SimConfig)> {
 /// Runs a `sim` subcommand.
 pub fn run(command: SimCommand) -> Result<()> {
     match command {
-        SimCommand::Config { scene } => {
-            let (s, config) = load_config(&scene)?;
+        SimCommand::Config { scene, config } => {
+            let rig_scene = match scene {
+                ConfigSceneArg::Tissue => SceneArg::Tissue,
+                ConfigSceneArg::Dfts => SceneArg::Dfts,
+                ConfigSceneArg::Clutter => SceneArg::Clutter,
+                ConfigSceneArg::Pipette => SceneArg::Pipette,
+                ConfigSceneArg::Embryo => {
+                    let c = match &config {
+                        Some(path) => EmbryoConfig::load(path)?,
+                        None => EmbryoConfig::default(),
+                    };
+                    print!(
+                        "# micromanip simulator configuration, scene \"embryo\" (micromanip deform --sim \
+                         embryo; {:.4} µm per pixel).\n# Pass a file with any subset of these keys as \
+                         --config FILE; the rest keep these values.\n\n{}",
+                        c.um_per_px(),
+                        c.to_documented_toml()
+                    );
+                    return Ok(());
+                }
+            };
+            let args = SceneArgs {
+                scene: rig_scene,
+                seed: 0,
+                config,
+            };
+            let (s, config) = load_config(&args)?;
             print!("{}", documented_config(s, &config));
             Ok(())
         }
@@ -145,10 +171,20 @@ pub(crate) fn positive(name: &str, value: Option<f64>) -> Result<Option<f64>> {
     }
 }
 
+/// The longest recording `sim record` makes: an hour at 30 frames/s.
+pub const MAX_RECORD_FRAMES: u64 = 108_000;
+
 /// Records a sequence into `out`.
 pub fn record(args: &SceneArgs, options: &RecordOptions, out: &Path, overwrite: bool) -> Result<()> {
     if options.frames == 0 {
         bail!("--frames must be at least 1");
+    }
+    if options.frames > MAX_RECORD_FRAMES {
+        bail!(
+            "--frames {}: at most {MAX_RECORD_FRAMES} frames a recording (about 1 MB each at \
+             1280x1024); record a longer sequence in parts",
+            options.frames
+        );
     }
     if options.grid_points < 2 {
         bail!("--grid-points must be at least 2, got {}", options.grid_points);

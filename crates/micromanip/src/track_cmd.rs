@@ -52,6 +52,9 @@ fn read_truth_csv(path: &Path) -> Result<Vec<Point2<Px>>> {
 }
 
 /// Runs `track`.
+/// Frames per second of a recorded sequence that does not say.
+const DEFAULT_REPLAY_FPS: f64 = 30.0;
+
 pub fn run(args: &TrackArgs) -> Result<()> {
     let template = match &args.template {
         Some(p) => Some(read_frame(p)?),
@@ -76,7 +79,15 @@ pub fn run(args: &TrackArgs) -> Result<()> {
             let meta: Option<serde_json::Value> = fs::read_to_string(dir.join("truth.json"))
                 .ok()
                 .and_then(|t| serde_json::from_str(&t).ok());
-            let fps = meta.as_ref().and_then(|m| m["fps"].as_f64()).unwrap_or(args.fps);
+            let recorded_fps = meta.as_ref().and_then(|m| m["fps"].as_f64());
+            let fps = match (recorded_fps, args.fps) {
+                (Some(recorded), Some(given)) if recorded != given => bail!(
+                    "--fps {given}: {} records {recorded} frames/s; drop --fps",
+                    dir.join("truth.json").display()
+                ),
+                (Some(recorded), _) => recorded,
+                (None, given) => given.unwrap_or(DEFAULT_REPLAY_FPS),
+            };
             let um_per_px = meta.as_ref().and_then(|m| m["um_per_px"].as_f64());
             let camera = ReplayCamera::open(dir)?.with_fps(fps).context("--fps")?;
             let truth_csv = dir.join("truth.csv");

@@ -73,4 +73,6 @@ pub use depth::{DepthCompensationParams, DepthCompensator, DepthMethod, DepthSta
 pub use dfts::{DftsLoop, DftsParams, DftsSearch};
 pub use error::ControlError;
 pub use mpc::{sample_closed_path, ClosedReference, Mpc, MpcParams, MpcStep, PServo, ReferenceParams};
-pub use search::{FocusOutcome, FocusSample, FocusSearch, FocusStep, MotionCost, StopReason};
+pub use search::{
+    FocusOutcome, FocusSample, FocusSearch, FocusStep, MotionCost, StopReason, MIN_PEAK_PROMINENCE,
+};

@@ -46,7 +46,16 @@ pub enum StopReason {
     Converged,
     /// It ran out of moves and went to its best estimate so far.
     MoveLimit,
+    /// It met its own criterion, but on a flat curve: the best score sampled is less than
+    /// [`MIN_PEAK_PROMINENCE`] times the lowest, so no focus was seen (the tool far beyond the
+    /// range searched, or nothing in the region of interest). The tool is at the estimate.
+    NoPeak,
 }
+
+/// The least ratio of the best score sampled to the lowest for a search to claim focus. On the
+/// simulator a seen focus gives 20 to 110 (any scene, any measure tried), a search far from
+/// focus 1.0 to 1.3 (scores of noise).
+pub const MIN_PEAK_PROMINENCE: f64 = 2.0;
 
 /// The end of a search.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -142,6 +151,18 @@ impl Ledger {
     /// Declares focus at the current height (whose score was the last told).
     pub fn finish(&mut self, reason: StopReason) -> FocusStep {
         self.done = true;
+        let (lowest, best) = self
+            .samples
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
+                (lo.min(s.score), hi.max(s.score))
+            });
+        let flat = !(best > 0.0 && best >= MIN_PEAK_PROMINENCE * lowest.max(0.0));
+        let reason = if reason == StopReason::Converged && flat {
+            StopReason::NoPeak
+        } else {
+            reason
+        };
         let score = self.samples.last().map_or(f64::NAN, |s| s.score);
         FocusStep::Done(FocusOutcome {
             z_um: self.z_um,

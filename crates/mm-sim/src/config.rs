@@ -569,11 +569,12 @@ pub enum ConfigError {
         /// The file.
         path: PathBuf,
     },
-    /// An error inside a file, with the file named.
-    #[error("{source}: {path}")]
+    /// An error inside a file, with the file named (the error is part of the message, not a
+    /// separate cause, so a report chain prints it once).
+    #[error("{error}: {path}")]
     InFile {
         /// The error.
-        source: Box<ConfigError>,
+        error: Box<ConfigError>,
         /// The file.
         path: PathBuf,
     },
@@ -883,7 +884,7 @@ pub(crate) fn read_config_file<T>(
             path: path.to_path_buf(),
         },
         other => ConfigError::InFile {
-            source: Box::new(other),
+            error: Box::new(other),
             path: path.to_path_buf(),
         },
     })

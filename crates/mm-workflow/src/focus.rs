@@ -11,7 +11,7 @@
 
 use mm_control::{
     choose_plane, BracketFitParams, BracketFitSearch, CurveShape, DftsLoop, DftsParams, DftsSearch,
-    FocusOutcome, FocusSearch, FocusStep, ToolOptics,
+    FocusOutcome, FocusSearch, FocusStep, StopReason, ToolOptics, MIN_PEAK_PROMINENCE,
 };
 use mm_core::{Frame, ImageView, Point2, Point3, Px, Vector2, Vector3};
 use mm_rig::{Camera, Focus, Manipulator};
@@ -339,6 +339,17 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
             score: s.score,
         })
         .collect();
+    if outcome.reason == StopReason::NoPeak {
+        let scores = report.samples.iter().map(|s| s.score);
+        let lowest = scores.clone().fold(f64::INFINITY, f64::min);
+        let best = scores.fold(f64::NEG_INFINITY, f64::max);
+        return Err(Abort::failed(format!(
+            "no focus found: over the {} heights searched the best score ({best:.4}) is less \
+             than {MIN_PEAK_PROMINENCE} times the lowest ({lowest:.4}): the tool is beyond the \
+             range searched, or the region of interest holds no tool",
+            report.samples.len()
+        )));
+    }
     Ok(())
 }
 

@@ -33,7 +33,8 @@ pub mod servo;
 
 use mm_calib::PixelScale;
 use mm_control::{
-    BracketFitParams, BracketFitSearch, DftsLoop, DftsParams, DftsSearch, FocusSearch, FocusStep, ToolOptics,
+    BracketFitParams, BracketFitSearch, DftsLoop, DftsParams, DftsSearch, FocusSearch, FocusStep, StopReason,
+    ToolOptics, MIN_PEAK_PROMINENCE,
 };
 use mm_core::{ImageView, Point2, Point3, Px, Vector2, Vector3};
 use mm_rig::{Camera, Command, Focus, Manipulator};
@@ -418,6 +419,13 @@ fn focus<C: Camera, M: Manipulator, F: Focus>(
             within_half_depth_of_field: final_offset.map(|d| d.abs() <= dof_um / 2.0),
         },
     });
+    if outcome.reason == StopReason::NoPeak {
+        return Err(Abort::failed(format!(
+            "self-focus found no focus: the best score is less than {MIN_PEAK_PROMINENCE} times \
+             the lowest over the heights searched (the tool beyond the range, or not in the \
+             region of interest)"
+        )));
+    }
     Ok(z_work)
 }
 
