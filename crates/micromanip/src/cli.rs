@@ -92,8 +92,13 @@ pub enum Command {
 pub struct ServeArgs {
     /// Simulator scene to serve: tissue (40x section: calibrate, track, dissect), dfts or
     /// clutter (5x: calibrate, track, dfts), pipette (40x glass pipette: calibrate, track).
-    #[arg(long, default_value = "tissue")]
-    pub sim: String,
+    #[arg(long, value_enum, default_value_t = ServeScene::Tissue)]
+    pub sim: ServeScene,
+    /// A rig file (rig.toml) naming the devices to serve, instead of --sim (see
+    /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it). The page
+    /// and its run API are the same.
+    #[arg(long, conflicts_with = "sim")]
+    pub rig: Option<PathBuf>,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
@@ -108,6 +113,36 @@ pub struct ServeArgs {
     /// page, their report.html opened from it).
     #[arg(long, default_value = "out/serve")]
     pub runs: PathBuf,
+}
+
+/// A simulator scene `serve` runs its page on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ServeScene {
+    /// 40x H&E section, steel needle: calibrate, track, dissect.
+    Tissue,
+    /// 5x clean dish: calibrate, track, dfts.
+    Dfts,
+    /// 5x, heavy blur and debris: calibrate, track, dfts.
+    Clutter,
+    /// 40x bath, transparent glass pipette: calibrate, track.
+    Pipette,
+}
+
+impl ServeScene {
+    /// The scene's name, as the other commands' `--sim` spell it.
+    pub fn name(self) -> &'static str {
+        self.scene().name()
+    }
+
+    /// The simulator's scene.
+    pub fn scene(self) -> mm_sim::Scene {
+        match self {
+            ServeScene::Tissue => mm_sim::Scene::Tissue,
+            ServeScene::Dfts => mm_sim::Scene::Dfts,
+            ServeScene::Clutter => mm_sim::Scene::Clutter,
+            ServeScene::Pipette => mm_sim::Scene::Pipette,
+        }
+    }
 }
 
 /// `micromanip replay ...`
@@ -1100,4 +1135,45 @@ pub enum FakeDevice {
     Scientifica,
     /// Sutter MPC-200 over a pty.
     Sutter,
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use clap::error::ErrorKind;
+    use clap::Parser;
+
+    use super::*;
+
+    fn serve(args: &[&str]) -> Result<ServeArgs, clap::Error> {
+        let mut all = vec!["micromanip", "serve"];
+        all.extend_from_slice(args);
+        Cli::try_parse_from(all).map(|cli| match cli.command {
+            Command::Serve(a) => a,
+            other => panic!("{other:?}"),
+        })
+    }
+
+    #[test]
+    fn serve_takes_a_known_scene_or_a_rig_file_but_not_both() {
+        let a = serve(&[]).unwrap();
+        assert_eq!((a.sim, a.rig), (ServeScene::Tissue, None));
+        let a = serve(&["--sim", "clutter"]).unwrap();
+        assert_eq!(a.sim.scene(), mm_sim::Scene::Clutter);
+        let a = serve(&["--rig", "rig.toml"]).unwrap();
+        assert_eq!(a.rig.as_deref(), Some(std::path::Path::new("rig.toml")));
+        let e = serve(&["--sim", "embryo"]).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::InvalidValue);
+        assert!(e.to_string().contains("pipette"), "{e}");
+        let e = serve(&["--sim", "dfts", "--rig", "rig.toml"]).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::ArgumentConflict);
+        for scene in [
+            ServeScene::Tissue,
+            ServeScene::Dfts,
+            ServeScene::Clutter,
+            ServeScene::Pipette,
+        ] {
+            assert_eq!(mm_sim::Scene::from_name(scene.name()).unwrap(), scene.scene());
+        }
+    }
 }

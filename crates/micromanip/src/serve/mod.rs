@@ -10,7 +10,9 @@
 //! [`protocol`]), `POST /api/stop`, the run folders and `/stream.mjpg`.
 //!
 //! ## Entry points
-//! - [`run`]: the command (`--sim SCENE`, `--listen`, `--runs`).
+//! - [`run`]: the command (`--sim SCENE` or `--rig rig.toml`, `--listen`, `--runs`).
+//! - [`sim_setup`], [`rig_file_setup`]: the simulator, or a rig file's devices
+//!   (`crate::rigs`, the rig type every workflow command runs on), as the server's rig.
 //! - [`Server::start`]: a server on any rig, in the background (the tests' way in); the rig's
 //!   device types are generic, so a rig file's devices plug in as the simulator's do.
 //!
@@ -32,7 +34,7 @@ pub mod worker;
 use std::collections::BTreeMap;
 use std::io::Read;
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{mpsc, Arc};
 use std::thread::JoinHandle;
 
@@ -49,6 +51,7 @@ use self::hub::{Hub, Mode, Snapshot};
 use self::safety::{Safety, StopState};
 use self::worker::{Profile, Worker, WorkerCmd};
 use crate::cli::{SceneArgs, ServeArgs};
+use crate::rigs::{self, AnyRig, RigChoice};
 use crate::sim_cmd::load_config;
 
 /// Bytes of randomness in the token.
@@ -98,6 +101,8 @@ pub struct RigSetup {
     pub truth: Option<GroundTruth>,
     /// The tool's floor at start, robot z µm.
     pub floor_z_um: Option<f64>,
+    /// What the page names the rig, when not the rig's own source (a rig file's devices).
+    pub source: Option<String>,
 }
 
 /// A running server.
@@ -117,7 +122,7 @@ pub struct Server {
 fn initial_snapshot<C: Camera, M: Manipulator, F: Focus>(rig: &Rig<C, M, F>, setup: &RigSetup) -> Snapshot {
     let format = rig.camera().format();
     Snapshot {
-        source: rig.info().source.clone(),
+        source: setup.source.clone().unwrap_or_else(|| rig.info().source.clone()),
         width: format.width,
         height: format.height,
         um_per_px: rig.info().um_per_px,
@@ -305,11 +310,7 @@ pub fn sim_setup(
     config.optics.focal_plane_z_um = thickness + PLANE_ABOVE_SPECIMEN_UM;
     config.manipulator.start_focus_offset_um = 0.0;
     let magnification = config.optics.magnification;
-    let workflows = match scene {
-        Scene::Tissue => vec!["calibrate", "track", "dissect"],
-        Scene::Dfts | Scene::Clutter => vec!["calibrate", "track", "dfts"],
-        _ => vec!["calibrate", "track"],
-    };
+    let workflows = workflows_for(Some(scene), true, true);
     let (mut rig, sim) = sim_rig(config, scene_args.seed, scene.name(), Vec::new())?;
     let start_z = rig.status().map(|s| s.position.z).ok();
     let setup = RigSetup {
@@ -323,8 +324,68 @@ pub fn sim_setup(
         },
         truth: Some(sim.ground_truth()),
         floor_z_um: start_z.map(|z| z - FLOOR_BELOW_START_UM),
+        source: None,
     };
     Ok((rig, sim, setup))
+}
+
+/// The workflows the page offers on a rig: by scene where the simulator's camera is there
+/// (as for `--sim`); on other cameras calibrate (when the magnification is known, for
+/// `calib.toml`), track and dfts, and track alone without a manipulator. Dissect needs the
+/// section's thickness and masks the simulator's camera knows (as the `dissect` command).
+fn workflows_for(scene: Option<Scene>, has_manipulator: bool, has_magnification: bool) -> Vec<&'static str> {
+    match scene {
+        Some(Scene::Tissue) => vec!["calibrate", "track", "dissect"],
+        Some(Scene::Dfts | Scene::Clutter) => vec!["calibrate", "track", "dfts"],
+        Some(Scene::Pipette) => vec!["calibrate", "track"],
+        None if !has_manipulator => vec!["track"],
+        None if has_magnification => vec!["calibrate", "track", "dfts"],
+        None => vec!["track", "dfts"],
+    }
+}
+
+/// A rig file's devices as the server's rig (`serve --rig`), with the simulator's camera set up
+/// as for `--sim` when the file names it (the tip in focus just above the specimen, the floor
+/// at the specimen's top). Returns the rig, the simulator behind it if any, the setup, and one
+/// line saying what the rig is made of.
+pub fn rig_file_setup(
+    path: &Path,
+    runs_dir: PathBuf,
+) -> Result<(AnyRig, Option<Simulator>, RigSetup, String)> {
+    let mut loaded = rigs::RigSetup::load(&RigChoice::File(path.to_path_buf()))?;
+    let scene = loaded.scene();
+    let mut magnification = loaded.rig_file().and_then(|f| f.magnification);
+    let has_manipulator = loaded
+        .rig_file()
+        .is_some_and(|f| f.manipulator.kind != rigs::file::ManipulatorKind::None);
+    let mut thickness = None;
+    if let Some(config) = loaded.sim_config_mut() {
+        let t = config.specimen.thickness_um;
+        config.optics.focal_plane_z_um = t + PLANE_ABOVE_SPECIMEN_UM;
+        config.manipulator.start_focus_offset_um = 0.0;
+        magnification = Some(config.optics.magnification);
+        thickness = (t > 0.0).then_some(t);
+    }
+    let workflows = workflows_for(scene, has_manipulator, magnification.is_some());
+    let opened = loaded.open(Vec::new())?;
+    let mut rig = opened.rig;
+    let start_z = rig.status().map(|s| s.position.z).ok();
+    let setup = RigSetup {
+        profile: Profile {
+            section_thickness_um: thickness,
+            plane_above_section_um: PLANE_ABOVE_SPECIMEN_UM,
+            segment_focus_offset_um: thickness.map(|t| -(PLANE_ABOVE_SPECIMEN_UM + 0.5 * t)),
+            // Only read by calibrate, which is offered only when it is known.
+            magnification: magnification.unwrap_or(f64::NAN),
+            runs_dir,
+            workflows,
+        },
+        truth: opened.sim.as_ref().map(Simulator::ground_truth),
+        // On the simulator's camera the section's top; a real rig's floor is set on the page.
+        floor_z_um: opened.sim.as_ref().and(start_z).map(|z| z - FLOOR_BELOW_START_UM),
+        source: Some(opened.description.clone()),
+    };
+    Ok((rig, opened.sim, setup, opened.description))
 }
 
 /// Runs `serve`.
@@ -335,27 +396,41 @@ pub fn run(args: &ServeArgs) -> Result<()> {
             args.listen
         )
     })?;
-    let scene = SceneArgs {
-        scene: args.sim.clone(),
-        seed: args.seed,
-        config: args.config.clone(),
+    let options = ServeOptions {
+        listen,
+        runs_dir: args.runs.clone(),
+        token: None,
     };
-    let (rig, _sim, setup) = sim_setup(&scene, args.runs.clone())?;
-    let server = Server::start(
-        rig,
-        setup,
-        ServeOptions {
-            listen,
-            runs_dir: args.runs.clone(),
-            token: None,
-        },
-    )?;
-    println!(
-        "micromanip serve: {} on the simulator (scene {}, seed {})",
-        server.url(),
-        args.sim,
-        args.seed
-    );
+    // The simulator stays alive with the server (its ground truth, its world).
+    let (server, _sim) = match &args.rig {
+        Some(path) => {
+            if args.config.is_some() {
+                anyhow::bail!(
+                    "--config is for --sim; a rig file names its simulator config as camera.config"
+                );
+            }
+            let (rig, sim, setup, description) = rig_file_setup(path, args.runs.clone())?;
+            let server = Server::start(rig, setup, options)?;
+            println!("micromanip serve: {} on {description}", server.url());
+            (server, sim)
+        }
+        None => {
+            let scene = SceneArgs {
+                scene: args.sim.name().to_owned(),
+                seed: args.seed,
+                config: args.config.clone(),
+            };
+            let (rig, sim, setup) = sim_setup(&scene, args.runs.clone())?;
+            let server = Server::start(rig, setup, options)?;
+            println!(
+                "micromanip serve: {} on the simulator (scene {}, seed {})",
+                server.url(),
+                args.sim.name(),
+                args.seed
+            );
+            (server, Some(sim))
+        }
+    };
     if server.token.is_some() {
         println!("listening beyond this machine: every request needs the token in that URL");
     }

@@ -84,6 +84,11 @@ impl Client {
             .map_err(|e| e.to_string())
     }
 
+    /// Closes the socket, as a page whose tab is closed does.
+    pub async fn close(mut self) {
+        let _ = self.socket.close(None).await;
+    }
+
     /// Sends a JSON command.
     pub async fn send(&mut self, command: Value) {
         self.socket
