@@ -108,6 +108,11 @@ export class Connection {
   // STOP on both paths: the socket (fastest) and POST /api/stop (works without the socket).
   stop(source) {
     this.send({ cmd: 'stop', source });
-    return fetch(`/api/stop${tokenQuery()}`, { method: 'POST' }).catch(() => {});
+    // The same source on both, so the latch's reason names the key or button either way.
+    const query = new URLSearchParams(location.search);
+    const params = new URLSearchParams();
+    if (query.get('token')) params.set('token', query.get('token'));
+    params.set('source', source);
+    return fetch(`/api/stop?${params}`, { method: 'POST' }).catch(() => {});
   }
 }

@@ -79,6 +79,23 @@ fn query_value<'a>(uri: &'a Uri, key: &str) -> Option<&'a str> {
         .map(|(_, v)| v)
 }
 
+/// The longest `source` a stop request may name, characters.
+const MAX_STOP_SOURCE: usize = 40;
+
+/// What pressed the stop, from `?source=` (the page sends its stop on the socket and by POST,
+/// and whichever arrives first names the latch's reason, so both say the same). Letters,
+/// digits, spaces (`+`, `%20`) and `-_()` only; anything else is dropped.
+fn stop_source(uri: &Uri) -> Option<String> {
+    let raw = query_value(uri, "source")?.replace("%20", " ").replace('+', " ");
+    let clean: String = raw
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric() || " -_()".contains(*c))
+        .take(MAX_STOP_SOURCE)
+        .collect();
+    let clean = clean.trim();
+    (!clean.is_empty()).then(|| clean.to_owned())
+}
+
 fn cookie_value<'a>(headers: &'a HeaderMap, key: &str) -> Option<&'a str> {
     headers
         .get_all(header::COOKIE)
@@ -220,7 +237,11 @@ async fn api_stop(State(state): State<AppState>, headers: HeaderMap, uri: Uri) -
     if !authorized(&state, &headers, &uri) {
         return unauthorized();
     }
-    stop_all(&state.hub, "POST /api/stop");
+    let reason = match stop_source(&uri) {
+        Some(source) => format!("{source} (POST /api/stop)"),
+        None => "POST /api/stop".to_owned(),
+    };
+    stop_all(&state.hub, &reason);
     json_response(&json!({"stopped": true, "stop": state.hub.safety().state()}))
 }
 
@@ -582,6 +603,21 @@ fn command_name(msg: &ClientMsg) -> &'static str {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+
+    #[test]
+    fn a_stop_by_post_names_its_source_in_plain_words_only() {
+        let source = |q: &str| stop_source(&format!("/api/stop{q}").parse::<Uri>().unwrap());
+        assert_eq!(source(""), None);
+        assert_eq!(source("?token=ab"), None);
+        assert_eq!(source("?token=ab&source=Esc").as_deref(), Some("Esc"));
+        assert_eq!(source("?source=STOP+button").as_deref(), Some("STOP button"));
+        assert_eq!(source("?source=%3Cscript%3E").as_deref(), Some("3Cscript3E"));
+        assert_eq!(source("?source=%%%").as_deref(), None);
+        assert_eq!(
+            source(&format!("?source={}", "x".repeat(500))).unwrap().len(),
+            MAX_STOP_SOURCE
+        );
+    }
 
     #[test]
     fn run_files_never_leave_their_folder() {
