@@ -201,3 +201,52 @@ async fn the_controlling_page_closing_during_a_jog_stops_the_device_and_latches(
     assert!(moved < 19.0, "the jog ran to its end: it was not stopped");
     server.shutdown();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_controlling_page_gone_silent_during_a_long_jog_stops_the_device_by_the_deadman() {
+    let dir = tempfile::tempdir().unwrap();
+    let fake = SensapexFake::start(SensapexFakeConfig::default(), FakeTime::real()).unwrap();
+    let server = serve_over(&fake, dir.path());
+    let mut client = Client::connect(server.addr).await;
+    let start_x = fake.true_position_um()[0];
+    // 100 µm at 20 µm/s: five seconds of motion, longer than the deadman's 3 s; far enough to
+    // ask for a confirmation first.
+    client.send(json!({"cmd": "jog", "dx_um": 100.0})).await;
+    let ask = client.json_where(|m| m["type"] == "confirm", 30.0).await;
+    client
+        .send(json!({"cmd": "confirm", "id": ask["id"].as_u64().unwrap()}))
+        .await;
+    client
+        .json_where(|m| m["type"] == "status" && m["moving"] == true, 30.0)
+        .await;
+    let stops_before = count(&fake, msg::STOP);
+    // Silent from here on: no message, no heartbeat; the socket stays open.
+    let silent = now_us();
+    let mut waited_ms = 0;
+    while count(&fake, msg::STOP) == stops_before && waited_ms < 20_000 {
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        waited_ms += 50;
+    }
+    assert!(
+        count(&fake, msg::STOP) > stops_before,
+        "no STOP reached the fake though the page went silent mid-jog"
+    );
+    let state: serde_json::Value =
+        serde_json::from_slice(&http(server.addr, "GET", "/api/state", &[]).1).unwrap();
+    assert_eq!(state["stop"]["state"], "latched", "{state}");
+    assert!(
+        state["stop"]["reason"].as_str().unwrap().contains("went away"),
+        "{state}"
+    );
+    let moved = fake.true_position_um()[0] - start_x;
+    println!(
+        "page silent mid-jog: STOP at the device {:.0} ms after its last message (deadman 3 s); the axis moved {moved:.1} µm of the 100 µm jog",
+        (now_us() - silent) as f64 / 1e3
+    );
+    assert!(
+        moved < 99.0,
+        "the jog ran to its end: the deadman did not stop it"
+    );
+    drop(client);
+    server.shutdown();
+}

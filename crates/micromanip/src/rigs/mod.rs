@@ -2,7 +2,7 @@
 //! the devices a rig file names (`--rig rig.toml`), as one type,
 //! `Rig<AnyCamera, AnyManipulator, AnyFocus>` ([`AnyRig`]).
 //!
-//! - [`file`]: the rig file's keys and their checks.
+//! - [`file`](mod@file): the rig file's keys and their checks.
 //! - [`devices`]: the closed device enums and their error type.
 //! - [`tether`]: the simulator's camera and specimen with a real driver's manipulator (an
 //!   in-process protocol fake on simulated time, or any device on the wall clock).
