@@ -38,8 +38,15 @@ struct Browser {
 }
 
 impl Browser {
-    async fn close(mut self) {
-        let _ = self.client.close().await;
+    async fn close(self) {
+        let _ = self.client.clone().close().await;
+        // The driver goes with `self` (Drop).
+    }
+}
+
+impl Drop for Browser {
+    fn drop(&mut self) {
+        // A test that fails never reaches `close`: its chromedriver must not outlive it.
         let _ = self.driver.kill();
         let _ = self.driver.wait();
     }
