@@ -396,3 +396,57 @@ async fn with_a_token_every_request_needs_it() {
     );
     server.shutdown();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_focus_move_below_the_focus_floor_waits_for_its_confirmation() {
+    let runs = tempfile::tempdir().unwrap();
+    let (server, _sim) = start("tissue", runs.path(), None);
+    let mut client = Client::connect(server.addr).await;
+    let focus_now = |m: &serde_json::Value| m["focus_z_um"].as_f64();
+    let at = client
+        .json_where(|m| m["type"] == "status" && m["focus_z_um"].is_f64(), 20.0)
+        .await;
+    let start_z = focus_now(&at).unwrap();
+    client.send(json!({"cmd": "set_focus_floor"})).await;
+    client
+        .json_where(
+            |m| m["type"] == "state" && m["state"]["focus_floor_z_um"].as_f64() == Some(start_z),
+            10.0,
+        )
+        .await;
+    // Up: at once. Down past the floor: a question, and the focus stays where it is.
+    client.send(json!({"cmd": "focus", "dz_um": 2.0})).await;
+    client
+        .json_where(
+            |m| m["type"] == "status" && focus_now(m).is_some_and(|z| (z - (start_z + 2.0)).abs() < 0.01),
+            20.0,
+        )
+        .await;
+    client.send(json!({"cmd": "focus", "dz_um": -5.0})).await;
+    let ask = client.json_where(|m| m["type"] == "confirm", 10.0).await;
+    assert_eq!(ask["axis"], "focus", "{ask}");
+    assert!(
+        ask["reasons"][0]
+            .as_str()
+            .unwrap()
+            .contains("below the focus floor"),
+        "{ask}"
+    );
+    for _ in 0..5 {
+        let s = client.json_where(|m| m["type"] == "status", 10.0).await;
+        assert!(
+            (focus_now(&s).unwrap() - (start_z + 2.0)).abs() < 0.01,
+            "the focus moved before its confirmation: {s}"
+        );
+    }
+    client
+        .send(json!({"cmd": "confirm", "id": ask["id"].as_u64().unwrap()}))
+        .await;
+    client
+        .json_where(
+            |m| m["type"] == "status" && focus_now(m).is_some_and(|z| (z - (start_z - 3.0)).abs() < 0.01),
+            20.0,
+        )
+        .await;
+    server.shutdown();
+}

@@ -245,7 +245,8 @@ function showTool() {
   if (!status || !status.position_um) return;
   const [x, y, z] = status.position_um;
   const focus = status.focus_z_um != null ? ` · focus ${status.focus_z_um.toFixed(1)} µm` : '';
-  const floor = ui.state && ui.state.floor_z_um != null ? ` · floor ${ui.state.floor_z_um.toFixed(1)}` : '';
+  const floor = (ui.state && ui.state.floor_z_um != null ? ` · floor ${ui.state.floor_z_um.toFixed(1)}` : '')
+    + (ui.state && ui.state.focus_floor_z_um != null ? ` · focus floor ${ui.state.focus_floor_z_um.toFixed(1)}` : '');
   $('tool-state').textContent = `tool ${x.toFixed(1)}, ${y.toFixed(1)}, ${z.toFixed(1)} µm ${status.moving ? 'MOVING' : 'at rest'}${focus}${floor}`;
 }
 
@@ -526,6 +527,7 @@ $('clear-path').addEventListener('click', () => {
   conn.send({ cmd: 'plan_path', points_px: [] });
 });
 $('set-floor').addEventListener('click', () => conn.send({ cmd: 'set_floor' }));
+$('set-focus-floor').addEventListener('click', () => conn.send({ cmd: 'set_focus_floor' }));
 $('fit').addEventListener('click', () => { fitted = false; requestDraw(); });
 $('zoom-in').addEventListener('click', () => zoomCentre(1.25));
 $('zoom-out').addEventListener('click', () => zoomCentre(0.8));
@@ -579,7 +581,9 @@ function askConfirm(m) {
   }));
   const f = m.from_um.map((v) => v.toFixed(1)).join(', ');
   const t = m.to_um.map((v) => v.toFixed(1)).join(', ');
-  $('confirm-detail').textContent = `from ${f} µm to ${t} µm (robot axes)`;
+  $('confirm-detail').textContent = m.axis === 'focus'
+    ? `focus from ${f} µm to ${t} µm`
+    : `from ${f} µm to ${t} µm (robot axes)`;
   $('confirm').showModal();
   requestDraw();
 }

@@ -590,6 +590,7 @@ fn command_name(msg: &ClientMsg) -> &'static str {
         ClientMsg::MoveTipTo { .. } => "move_tip_to",
         ClientMsg::Focus { .. } => "focus",
         ClientMsg::SetFloor => "set_floor",
+        ClientMsg::SetFocusFloor => "set_focus_floor",
         ClientMsg::Confirm { .. } => "confirm",
         ClientMsg::Segment => "segment",
         ClientMsg::ToggleCell { .. } => "toggle_cell",

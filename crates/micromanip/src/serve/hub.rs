@@ -162,6 +162,8 @@ pub struct Snapshot {
     pub calibration: Option<CalibrationView>,
     /// The tool's floor, robot z µm.
     pub floor_z_um: Option<f64>,
+    /// The focus drive's floor, µm (focus moves below ask first), once set on the page.
+    pub focus_floor_z_um: Option<f64>,
     /// Segmented cells.
     pub cells: Vec<CellInfo>,
     /// Cells selected for dissection.

@@ -254,6 +254,9 @@ pub enum ClientMsg {
     },
     /// The tool's floor is its height now: moves below ask for a confirmation.
     SetFloor,
+    /// The focus drive's floor is its position now: focus moves below ask for a confirmation
+    /// (the objective's lowest safe plane, holypipette's focus floor).
+    SetFocusFloor,
     /// Carry out the move a confirmation request described.
     Confirm {
         /// The request's id.

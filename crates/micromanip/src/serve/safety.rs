@@ -152,6 +152,13 @@ pub enum Concern {
         /// The floor, µm.
         floor_z_um: f64,
     },
+    /// A focus move ends below the focus drive's floor.
+    BelowFocusFloor {
+        /// The focus drive's end position, µm.
+        z_um: f64,
+        /// The floor, µm.
+        floor_z_um: f64,
+    },
 }
 
 impl Concern {
@@ -168,6 +175,9 @@ impl Concern {
             ),
             Concern::BelowFloor { z_um, floor_z_um } => {
                 format!("it ends at z {z_um:.1} µm, below the floor at {floor_z_um:.1} µm")
+            }
+            Concern::BelowFocusFloor { z_um, floor_z_um } => {
+                format!("the focus ends at {z_um:.1} µm, below the focus floor at {floor_z_um:.1} µm")
             }
         }
     }
@@ -201,6 +211,18 @@ pub fn move_concerns(context: &MoveContext, target: Point3<Um>) -> Vec<Concern> 
         }
     }
     concerns
+}
+
+/// What about a focus move to `target_z_um` needs a confirmation: ending below the focus
+/// drive's floor, when one is set.
+pub fn focus_concerns(target_z_um: f64, floor_z_um: Option<f64>) -> Vec<Concern> {
+    match floor_z_um {
+        Some(floor) if target_z_um < floor => vec![Concern::BelowFocusFloor {
+            z_um: target_z_um,
+            floor_z_um: floor,
+        }],
+        _ => Vec::new(),
+    }
 }
 
 #[cfg(test)]
@@ -305,5 +327,27 @@ mod tests {
         assert!(move_concerns(&bare, Point3::new(300.0, 100.0, -50.0))
             .iter()
             .all(|k| matches!(k, Concern::Far { .. })));
+    }
+
+    #[test]
+    fn a_focus_move_below_the_focus_floor_asks_and_one_above_does_not() {
+        assert!(focus_concerns(-100.0, None).is_empty(), "no floor, no question");
+        assert!(
+            focus_concerns(10.0, Some(10.0)).is_empty(),
+            "on the floor is allowed"
+        );
+        let asked = focus_concerns(9.5, Some(10.0));
+        assert_eq!(
+            asked,
+            [Concern::BelowFocusFloor {
+                z_um: 9.5,
+                floor_z_um: 10.0
+            }]
+        );
+        assert!(
+            asked[0].sentence().contains("below the focus floor"),
+            "{}",
+            asked[0].sentence()
+        );
     }
 }

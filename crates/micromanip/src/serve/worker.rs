@@ -34,7 +34,7 @@ use serde_json::{json, Value};
 
 use super::hub::{CellInfo, ClientId, Hub, Mode, RunEntry};
 use super::protocol::{encode_labels, ClientMsg, UiWorkflow};
-use super::safety::{move_concerns, MoveContext};
+use super::safety::{focus_concerns, move_concerns, MoveContext};
 use crate::observers;
 use crate::run_folder::{RunFolder, FAILED_FILE};
 use crate::runner::{conclude, failure_reason, flag_error};
@@ -99,6 +99,8 @@ pub enum WorkerCmd {
 #[derive(Clone, Copy, Debug)]
 enum PendingMove {
     Tool(Point3<Um>),
+    /// The focus drive to this position, µm.
+    Focus(f64),
 }
 
 #[derive(Debug)]
@@ -120,6 +122,7 @@ pub struct Worker<C: Camera, M: Manipulator, F: Focus> {
     labels: Option<LabelImage>,
     selected: BTreeSet<u32>,
     floor_z_um: Option<f64>,
+    focus_floor_z_um: Option<f64>,
     pending: Option<Pending>,
     next_confirm: u64,
     drawn_path: Option<DftsPath>,
@@ -306,6 +309,7 @@ impl<C: Camera, M: Manipulator, F: Focus> Worker<C, M, F> {
             labels: None,
             selected: BTreeSet::new(),
             floor_z_um: None,
+            focus_floor_z_um: None,
             pending: None,
             next_confirm: 1,
             drawn_path: None,
@@ -464,13 +468,37 @@ impl<C: Camera, M: Manipulator, F: Focus> Worker<C, M, F> {
                     bail!("a focus step must be a number of µm within ±{MAX_JOG_UM}: {dz_um}");
                 }
                 self.hub.safety().check_motion().map_err(anyhow::Error::msg)?;
-                let z = match self.rig.focus_z() {
-                    Some(z) => z.map_err(|e| anyhow::anyhow!("the focus drive: {e}"))?,
-                    None => bail!("this rig has no focus drive"),
-                };
-                self.rig
-                    .move_focus(z + dz_um)
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
+                let z = self.focus_position()?;
+                let target = z + dz_um;
+                let concerns = focus_concerns(target, self.focus_floor_z_um);
+                if concerns.is_empty() {
+                    return self.move_focus(target);
+                }
+                let id = self.ask(client, PendingMove::Focus(target));
+                self.hub.send_to(
+                    client,
+                    &json!({
+                        "type": "confirm",
+                        "id": id,
+                        "axis": "focus",
+                        "reasons": concerns.iter().map(|c| c.sentence()).collect::<Vec<_>>(),
+                        "concerns": concerns,
+                        "from_um": [z],
+                        "to_um": [target],
+                        "from_px": null,
+                        "to_px": null,
+                    }),
+                );
+                Ok(())
+            }
+            ClientMsg::SetFocusFloor => {
+                let z = self.focus_position()?;
+                self.focus_floor_z_um = Some(z);
+                self.hub.update(|s| s.focus_floor_z_um = Some(z));
+                self.hub.log(
+                    "info",
+                    &format!("the focus floor is now {z:.1} µm (focus moves below ask first)"),
+                );
                 Ok(())
             }
             ClientMsg::SetFloor => {
@@ -493,6 +521,10 @@ impl<C: Camera, M: Manipulator, F: Focus> Worker<C, M, F> {
                 }
                 match p.action {
                     PendingMove::Tool(target) => self.move_tool(target),
+                    PendingMove::Focus(z) => {
+                        self.hub.safety().check_motion().map_err(anyhow::Error::msg)?;
+                        self.move_focus(z)
+                    }
                 }
             }
             ClientMsg::Segment => self.segment_section(),
@@ -536,6 +568,30 @@ impl<C: Camera, M: Manipulator, F: Focus> Worker<C, M, F> {
         }
     }
 
+    fn focus_position(&mut self) -> Result<f64> {
+        match self.rig.focus_z() {
+            Some(z) => z.map_err(|e| anyhow::anyhow!("the focus drive: {e}")),
+            None => bail!("this rig has no focus drive"),
+        }
+    }
+
+    fn move_focus(&mut self, z_um: f64) -> Result<()> {
+        self.rig.move_focus(z_um).map_err(|e| anyhow::anyhow!("{e}"))
+    }
+
+    /// Keeps `action` waiting for the client's confirmation; its id.
+    fn ask(&mut self, client: ClientId, action: PendingMove) -> u64 {
+        let id = self.next_confirm;
+        self.next_confirm += 1;
+        self.pending = Some(Pending {
+            id,
+            client,
+            action,
+            asked: self.clock.now(),
+        });
+        id
+    }
+
     fn tool_position(&mut self) -> Result<Point3<Um>> {
         self.rig
             .status()
@@ -563,14 +619,7 @@ impl<C: Camera, M: Manipulator, F: Focus> Worker<C, M, F> {
         if concerns.is_empty() {
             return self.move_tool(target);
         }
-        let id = self.next_confirm;
-        self.next_confirm += 1;
-        self.pending = Some(Pending {
-            id,
-            client,
-            action: PendingMove::Tool(target),
-            asked: self.clock.now(),
-        });
+        let id = self.ask(client, PendingMove::Tool(target));
         let to_px = image_from_robot.map(|m| {
             let p = m * Point2::<Um>::new(target.x, target.y);
             [p.x, p.y]
