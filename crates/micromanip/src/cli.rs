@@ -131,6 +131,11 @@ pub struct ServeArgs {
     /// clutter (5x: calibrate, track, dfts), pipette (40x glass pipette: calibrate, track).
     #[arg(long, value_enum, default_value_t = SceneArg::Tissue)]
     pub sim: SceneArg,
+    /// A rig file (rig.toml) naming the devices to serve, instead of --sim (see
+    /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it). The page
+    /// and its run API are the same.
+    #[arg(long, conflicts_with = "sim")]
+    pub rig: Option<PathBuf>,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
@@ -1215,4 +1220,40 @@ pub enum FakeDevice {
     Scientifica,
     /// Sutter MPC-200 over a pty.
     Sutter,
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use clap::error::ErrorKind;
+    use clap::Parser;
+
+    use super::*;
+
+    fn serve(args: &[&str]) -> Result<ServeArgs, clap::Error> {
+        let mut all = vec!["micromanip", "serve"];
+        all.extend_from_slice(args);
+        Cli::try_parse_from(all).map(|cli| match cli.command {
+            Command::Serve(a) => a,
+            other => panic!("{other:?}"),
+        })
+    }
+
+    #[test]
+    fn serve_takes_a_known_scene_or_a_rig_file_but_not_both() {
+        let a = serve(&[]).unwrap();
+        assert_eq!((a.sim, a.rig), (SceneArg::Tissue, None));
+        let a = serve(&["--sim", "clutter"]).unwrap();
+        assert_eq!(Scene::from(a.sim), Scene::Clutter);
+        let a = serve(&["--rig", "rig.toml"]).unwrap();
+        assert_eq!(a.rig.as_deref(), Some(std::path::Path::new("rig.toml")));
+        let e = serve(&["--sim", "embryo"]).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::InvalidValue);
+        assert!(e.to_string().contains("pipette"), "{e}");
+        let e = serve(&["--sim", "dfts", "--rig", "rig.toml"]).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::ArgumentConflict);
+        for scene in Scene::ALL {
+            assert_eq!(Scene::from(SceneArg::from(scene)), scene);
+        }
+    }
 }
