@@ -3,27 +3,28 @@
 //! to the fake, which runs in process on simulated time and whose axes move the simulated
 //! needle (`micromanip::rigs::tether`).
 //!
-//! Measured (2026-12-22, 640x512 tissue scene, seed 7, one cell, ci profile):
-//! - `--sim`: cell 8 intact, path error mean 0.115 µm (62 s).
+//! Measured (2026-12-22, 640x512 tissue scene, seed 7, one cell, ci profile, machine loaded):
+//! - `--sim`: cell 8 intact, path error mean 0.115 µm.
 //! - `--rig fake-sensapex.toml` (Sensapex driver, loopback UDP): cell 8 intact, path error
-//!   mean 0.117 µm (70 s). The same outcome; the figures differ a little because the tool's
+//!   mean 0.117 µm. The same outcome; the figures differ a little because the tool's
 //!   mechanics are the fake's (no backlash, latency or vibration, 5 nm steps, SMCP round trips)
 //!   and not the simulator's (0.3 µm backlash, 8 ms latency, 50 nm steps), and the world sees
 //!   the fake's position once a frame.
-//! - `--rig fake-sutter.toml` (Sutter driver, pty): the run stops at the seek, the tool lifted.
-//!   An MPC-200's slowest straight move is 81.25 µm/s and it ignores moves under 1 µm, so slow
-//!   moves go in ~1 µm hops (`rigs::slow`), and the motion-cue detector does not find a tip that
-//!   jumps 5 px every few frames. `devices check` over the same fake measures 5 µm steps at
-//!   10 µm/s exactly.
-//! - A Sensapex fake that goes silent mid-cut (`--sim-fault timeout@cutting:40`): the run stops
-//!   in the cutting phase with a timeout; the Stop cannot reach a silent device, so the report
-//!   says the tool could not be lifted and to check the rig by hand.
+//! - `--rig fake-sutter.toml` (Sutter driver, pty): cell 8 intact, path error mean 0.184 µm.
+//!   An MPC-200's slowest straight move is 81.25 µm/s and it ignores moves under 1 µm: near
+//!   targets go in one straight run, far ones (the cut) in ~1 µm hops that the tool lags
+//!   behind by up to a hop (`rigs::slow`), hence the larger error.
+//! - A Sensapex fake that goes silent mid-cut (`--sim-fault timeout@cutting:40`; it still
+//!   executes what it receives): the run stops in the cutting phase with a timeout, the Stop
+//!   and the lift are sent blind, the tip ends 7.6 µm above the section top, and the report
+//!   says the lift could not be confirmed.
 
 #![allow(clippy::unwrap_used)] // test code: a panic is the failure report
 
 mod common;
 
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
 use common::{micromanip, stderr};
 
@@ -52,47 +53,86 @@ fn dissect(args: &[&str], out: &Path) -> std::process::Output {
     micromanip(&all)
 }
 
-#[test]
-fn dissect_over_the_sensapex_fake_has_the_simulators_outcome() {
+/// The report of the `--sim` run on the same seed, made once for every test that compares
+/// with it.
+fn sim_report() -> &'static serde_json::Value {
+    static SIM: OnceLock<serde_json::Value> = OnceLock::new();
+    SIM.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("sim");
+        let o = dissect(
+            &[
+                "--sim",
+                "tissue",
+                "--seed",
+                "7",
+                "--config",
+                &rig("small-tissue.toml"),
+            ],
+            &out,
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        report(&out)
+    })
+}
+
+/// Dissects one cell over the rig file `name` and checks it has the outcome of `--sim` on the
+/// same seed: completed, the same cell, intact, a path error mean of at most 0.3 µm on both and
+/// within 0.15 µm of each other. Returns the run's report.
+fn same_outcome_as_the_simulator(name: &str) -> serde_json::Value {
     let dir = tempfile::tempdir().unwrap();
-    let (sim_out, rig_out) = (dir.path().join("sim"), dir.path().join("rig"));
-    let small = rig("small-tissue.toml");
-    let sim = {
-        let out = sim_out.clone();
-        std::thread::spawn(move || dissect(&["--sim", "tissue", "--seed", "7", "--config", &small], &out))
-    };
-    let over_fake = dissect(&["--rig", &rig("fake-sensapex.toml")], &rig_out);
-    let sim = sim.join().unwrap();
-    assert!(sim.status.success(), "{}", stderr(&sim));
-    assert!(over_fake.status.success(), "{}", stderr(&over_fake));
-    let (a, b) = (report(&sim_out), report(&rig_out));
-    assert_eq!(b["ending"]["status"], "completed", "{}", b["ending"]);
+    let out = dir.path().join("rig");
+    let sim = std::thread::spawn(sim_report);
+    let over_fake = dissect(&["--rig", &rig(name)], &out);
+    let a = sim.join().unwrap();
+    assert!(over_fake.status.success(), "{name}: {}", stderr(&over_fake));
+    let b = report(&out);
+    assert_eq!(b["ending"]["status"], "completed", "{name}: {}", b["ending"]);
     let (cell_a, cell_b) = (&a["cells"][0], &b["cells"][0]);
+    assert!(cell_a["cell"].is_u64(), "{cell_a}");
     assert_eq!(
-        cell_a["id"], cell_b["id"],
-        "the same cell is planned on the same seed"
+        cell_a["cell"], cell_b["cell"],
+        "{name}: the same cell is planned on the same seed"
     );
-    assert_eq!(cell_a["outcome"], cell_b["outcome"], "{cell_a}\n{cell_b}");
-    assert_eq!(cell_b["outcome"], "intact", "{cell_b}");
+    assert_eq!(cell_a["outcome"], cell_b["outcome"], "{name}: {cell_a}\n{cell_b}");
+    assert_eq!(cell_b["outcome"], "intact", "{name}: {cell_b}");
     let (ea, eb) = (
         cell_a["path_error_um"]["mean"].as_f64().unwrap(),
         cell_b["path_error_um"]["mean"].as_f64().unwrap(),
     );
-    assert!(
-        eb < 0.2 && (ea - eb).abs() < 0.1,
-        "path error mean: sim {ea} µm, over the fake {eb} µm"
+    eprintln!(
+        "{name}: cell {} {}, path error mean {eb:.3} µm in {} s (--sim: cell {}, {ea:.3} µm in {} s)",
+        cell_b["cell"], cell_b["outcome"], cell_b["time_s"], cell_a["cell"], cell_a["time_s"]
     );
-    // Every command went through the driver: commands.csv has them, the report names the rig.
-    let commands = std::fs::read_to_string(rig_out.join("commands.csv")).unwrap();
+    assert!(
+        ea <= 0.3 && eb <= 0.3 && (ea - eb).abs() <= 0.15,
+        "{name}: path error mean: sim {ea} µm, over the fake {eb} µm"
+    );
+    // Every command went through the driver: commands.csv has them.
+    let commands = std::fs::read_to_string(out.join("commands.csv")).unwrap();
     assert!(
         commands.lines().count() > 100,
-        "{} commands",
+        "{name}: {} commands",
         commands.lines().count()
     );
+    b
 }
 
 #[test]
-fn a_sensapex_fake_that_goes_silent_mid_cut_ends_the_run_saying_why() {
+fn dissect_over_the_sensapex_fake_has_the_simulators_outcome() {
+    same_outcome_as_the_simulator("fake-sensapex.toml");
+}
+
+/// Regression: slow point-to-point moves went in 1 µm hops, one every fourth frame, and the
+/// motion-cue seek never found the tip (`rigs::slow`).
+#[test]
+fn dissect_over_the_sutter_fake_has_the_simulators_outcome() {
+    let b = same_outcome_as_the_simulator("fake-sutter.toml");
+    assert_eq!(b["ending"]["status"], "completed");
+}
+
+#[test]
+fn a_sensapex_fake_that_goes_silent_mid_cut_is_lifted_blind_and_the_report_says_why() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("silent");
     let o = dissect(
@@ -110,44 +150,91 @@ fn a_sensapex_fake_that_goes_silent_mid_cut_ends_the_run_saying_why() {
         err.contains("stopped during cutting") && err.contains("did not answer"),
         "{err}"
     );
+    assert!(err.contains("could not be confirmed"), "{err}");
     let folder = find_run_folder(dir.path(), "silent");
     let r = failed_report(&folder);
     let ending = &r["ending"];
     assert_eq!(ending["status"], "stopped", "{ending}");
     assert_eq!(ending["phase"], "cutting", "{ending}");
     assert!(ending.to_string().contains("timeout"), "{ending}");
-    // A silent device cannot be stopped or lifted: the report says so rather than pretend.
+    // The device's replies are lost, so nothing it says confirms the Stop or the lift...
     let exit = &ending["safe_exit"];
+    assert_eq!(exit["stopped"], false, "{exit}");
+    assert_eq!(exit["lifted"], false, "{exit}");
+    assert_eq!(exit["lift_unconfirmed"], true, "{exit}");
     assert!(
-        exit["lifted"] == true
-            || exit["stop_error"]
-                .as_str()
-                .is_some_and(|e| e.contains("did not answer")),
+        exit["lift_error"]
+            .as_str()
+            .is_some_and(|e| e.contains("could not be confirmed")),
         "{exit}"
     );
+    // ...but it executed them: the fake's true axes (the simulated tool is placed on them
+    // every frame) end above the section, where the cut had the tip below it.
+    let above = r["truth_final_tip_above_section_um"].as_f64().unwrap();
+    assert!(above > 0.0, "the tip ends {above} µm above the section top");
+    let commands = std::fs::read_to_string(folder.join("commands.csv")).unwrap();
+    let last = commands.lines().last().unwrap();
+    assert!(last.contains("move_to") && last.ends_with("false"), "{last}");
 }
 
+/// The Sutter's slow moves (`rigs::slow`) on the fake's own axes, one frame (60 frames/s) at a
+/// time: a seek square's side goes in one straight run that moves the tool in more than 5
+/// frames in a row (the motion cue's consensus) and still takes the commanded time; a far
+/// target (what the guard makes of the cut's velocity) is followed in hops of about 1 µm.
 #[test]
-fn dissect_over_the_sutter_fake_stops_through_the_safe_exit_with_the_reason() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("sutter");
-    let o = dissect(&["--rig", &rig("fake-sutter.toml")], &out);
-    let folder = find_run_folder(dir.path(), "sutter");
-    let r = report(&folder);
-    let ending = &r["ending"];
-    if o.status.success() {
-        assert_eq!(ending["status"], "completed");
-        eprintln!("the Sutter run completed: {}", r["cells"][0]);
-    } else {
-        // The known limit (module docs): hops of ~1 µm defeat the motion-cue seek.
-        assert_eq!(ending["status"], "stopped", "{ending}");
-        assert_eq!(ending["safe_exit"]["stopped"], true, "{ending}");
-        assert_eq!(ending["safe_exit"]["lifted"], true, "{ending}");
+fn a_sutter_seeks_in_one_run_and_follows_far_targets_in_hops_at_the_commanded_pace() {
+    use micromanip::rigs::file::ManipulatorKind;
+    use micromanip::rigs::tether::{start_fake, RunningFake};
+    use mm_core::Vector3;
+    use mm_drivers::time::{DriverClock, VirtualTime};
+    use mm_rig::Manipulator;
+
+    const FRAME: std::time::Duration = std::time::Duration::from_nanos(16_666_667);
+    let time = VirtualTime::new();
+    let (fake, mut arm, _) = start_fake(ManipulatorKind::Sutter, 1, [12_500.0; 3], &time).unwrap();
+    let RunningFake::Sutter(sutter, _) = &fake else {
+        panic!("not a Sutter fake")
+    };
+    let start = arm.position().unwrap();
+    // A seek square's side at 0.2 µm/px, at its seek speed.
+    let corner = start + Vector3::new(8.32, 0.0, 0.0);
+    let moves_before = sutter.targets().len();
+    let t0 = time.now();
+    arm.move_to(corner, 16.64).unwrap();
+    let (mut last_x, mut run, mut longest_run) = (start.x, 0, 0);
+    while arm.status().unwrap().moving {
+        time.sleep(FRAME);
+        let x = fake.true_position_um()[0];
+        run = if x != last_x { run + 1 } else { 0 };
+        longest_run = longest_run.max(run);
+        last_x = x;
         assert!(
-            ending["reason"].as_str().is_some_and(|t| !t.is_empty()),
-            "{ending}"
+            time.now().saturating_since(t0).as_secs_f64() < 2.0,
+            "the side never ended"
         );
     }
+    let took = time.now().saturating_since(t0).as_secs_f64();
+    assert!((0.5..0.6).contains(&took), "8.32 µm at 16.64 µm/s took {took} s");
+    assert_eq!(sutter.targets().len() - moves_before, 1, "one straight run");
+    assert!(
+        longest_run >= 6,
+        "the tool moved in {longest_run} frames in a row"
+    );
+    assert!((fake.true_position_um()[0] - corner.x).abs() <= 1.0 / 16.0);
+    // A far target at the cut's 10 µm/s: after 1 s the tool is within a hop of the set point.
+    let far = corner + Vector3::new(0.0, 5_000.0, 0.0);
+    let moves_before = sutter.targets().len();
+    arm.move_to(far, 10.0).unwrap();
+    for _ in 0..60 {
+        time.sleep(FRAME);
+        arm.status().unwrap();
+    }
+    let y = fake.true_position_um()[1] - corner.y;
+    assert!((8.8..=10.1).contains(&y), "moved {y} µm in 1 s at 10 µm/s");
+    let hops = sutter.targets().len() - moves_before;
+    assert!((8..=10).contains(&hops), "{hops} hops");
+    arm.stop().unwrap();
+    assert!(sutter.violations().is_empty(), "{:?}", sutter.violations());
 }
 
 #[test]

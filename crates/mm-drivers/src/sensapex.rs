@@ -836,7 +836,16 @@ impl Sensapex {
                 target_nm[axis] = self.check_target(axis, t)?;
             }
         }
-        let here = self.positions_um()?;
+        // A unit that does not answer the position read still gets the move, aimed from the
+        // last positions it reported: its reply path may be what failed, and the safe exit's
+        // lift must reach it. The read's error is returned once the move is out.
+        let (here, unanswered) = match self.positions_um() {
+            Ok(here) => (here, None),
+            Err(e) if e.kind() == RigErrorKind::Timeout && self.cache_at.is_some() => {
+                (self.cache_nm.map(smcp::um_from_nm), Some(e))
+            }
+            Err(e) => return Err(e),
+        };
         self.fault = None;
         self.active = None;
         let mut m = ActiveMove {
@@ -850,7 +859,7 @@ impl Sensapex {
         if self.send_goto(&mut m, here)? {
             self.active = Some(m);
         }
-        Ok(())
+        unanswered.map_or(Ok(()), Err)
     }
 
     /// Sends the axes of `m` that are off target; false when none is.

@@ -334,6 +334,27 @@ fn a_device_that_stops_answering_times_out() {
     assert_eq!(err.kind(), RigErrorKind::Timeout);
 }
 
+/// The safe exit's blind lift: a unit whose replies are lost (it still executes what it
+/// receives) gets the move although neither the position read nor the move is answered.
+#[test]
+fn a_unit_whose_replies_are_lost_still_gets_the_move() {
+    let r = rig(3, UdpFaults::default());
+    let mut arm = r.open();
+    let start = arm.position().unwrap();
+    r.fake.set_faults(UdpFaults {
+        silent: true,
+        ..UdpFaults::default()
+    });
+    let stop = arm.stop().unwrap_err();
+    assert_eq!(stop.kind(), RigErrorKind::Timeout, "{stop}");
+    let lift = start + Vector3::new(0.0, 0.0, 10.0);
+    let err = arm.move_to(lift, 50.0).unwrap_err();
+    assert_eq!(err.kind(), RigErrorKind::Timeout, "{err}");
+    r.time.sleep(Duration::from_secs(1));
+    assert_reached(&r.fake, lift);
+    assert!(arm.position().is_err(), "the unit still does not answer");
+}
+
 #[test]
 fn a_closed_port_is_a_disconnection() {
     let r = rig(4, UdpFaults::default());

@@ -279,6 +279,9 @@ pub struct SafeExitReport {
     pub lift_from_um: Option<Point3<Um>>,
     /// Where the tool ended, robot µm (as the device reports it).
     pub final_position_um: Option<Point3<Um>>,
+    /// The Stop got no answer, so a lift was sent blind; the device never confirmed it.
+    #[serde(default)]
+    pub lift_unconfirmed: bool,
 }
 
 impl SafeExitReport {
@@ -290,7 +293,15 @@ impl SafeExitReport {
                 "motion stopped, but the tool could not be lifted ({})",
                 self.lift_error.as_deref().unwrap_or("the lift did not finish")
             ),
-            (false, _) => format!(
+            (false, true) => format!(
+                "the manipulator did not answer the Stop ({}), but the lift sent after it was confirmed",
+                self.stop_error.as_deref().unwrap_or("no answer")
+            ),
+            (false, false) if self.lift_unconfirmed => format!(
+                "the manipulator did not answer the Stop ({}); a lift was sent anyway, but it could not be confirmed: check the rig by hand",
+                self.stop_error.as_deref().unwrap_or("no answer")
+            ),
+            (false, false) => format!(
                 "the Stop did not reach the manipulator ({}): check the rig by hand",
                 self.stop_error.as_deref().unwrap_or("no answer")
             ),

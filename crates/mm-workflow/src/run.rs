@@ -53,6 +53,9 @@ pub struct Run<'r, C: Camera, M: Manipulator, F: Focus> {
     /// The stop latch was already tripped when the run began: its safe exit only stops.
     pub(crate) latched_at_start: bool,
     pub(crate) started: Timestamp,
+    /// The position the manipulator reported last (the safe exit's lift starts there when the
+    /// device has stopped answering).
+    pub(crate) last_position: Option<Point3<Um>>,
 }
 
 impl<C: Camera, M: Manipulator, F: Focus> std::fmt::Debug for Run<'_, C, M, F> {
@@ -100,6 +103,7 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
             wall,
             started,
             latched_at_start,
+            last_position: None,
         };
         let source = run.rig.info.source.clone();
         run.emit(Event::Started { workflow, source });
@@ -438,10 +442,13 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
 
     /// The manipulator's position.
     pub fn position(&mut self) -> Result<Point3<Um>, Abort> {
-        self.rig
+        let p = self
+            .rig
             .arm
             .position()
-            .map_err(|e| Abort::device(DeviceRole::Manipulator, &e))
+            .map_err(|e| Abort::device(DeviceRole::Manipulator, &e))?;
+        self.last_position = Some(p);
+        Ok(p)
     }
 
     /// The manipulator's status.
@@ -451,6 +458,7 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
             .arm
             .status()
             .map_err(|e| Abort::device(DeviceRole::Manipulator, &e))?;
+        self.last_position = Some(status.position);
         if !self.observers.is_empty() {
             let after_frame = (self.frames > 0).then_some(self.frame.info.index);
             self.observers.emit(&Event::Status {

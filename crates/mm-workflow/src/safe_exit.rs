@@ -1,6 +1,14 @@
 //! The one safe exit: whatever ends a run early, Stop first, wait for the tool to stop, then
 //! lift it straight up the robot's z to the clear height the workflow set, and report what was
 //! done. [`Run::finish`] is the only way a workflow's body reaches its caller.
+//!
+//! A device that does not take the Stop (it stopped answering: a failed reply path, a cable
+//! pulled) still gets the lift: it is sent *blind*, straight up from the last position the
+//! device reported, and the exit lets the lift's time pass without asking the device anything.
+//! A device that still executes what it receives (one whose replies are lost) is then lifted;
+//! one that is dead is not, and nothing can tell the two apart, so the report says the lift
+//! was sent but not confirmed ([`SafeExitReport::lift_unconfirmed`]) and to check by hand,
+//! unless a position read after the lift confirms it.
 
 use std::time::Duration;
 
@@ -16,6 +24,9 @@ use crate::run::Run;
 const STOP_FRAMES: u32 = 60;
 /// Frames allowed beyond the lift's own duration for it to finish.
 const LIFT_EXTRA_FRAMES: u32 = 120;
+/// A blind lift counts as made when a later position read finds the tool this close below its
+/// target, µm.
+const BLIND_LIFT_TOLERANCE_UM: f64 = 0.5;
 
 /// Where the safe exit takes the tool: straight up the robot's z to at least `clear_z_um`,
 /// and at least `min_lift_um` above where it stopped.
@@ -111,8 +122,14 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
         for _ in 0..frames {
             self.exit_frame(each_frame, lifting);
             match self.rig.arm.status() {
-                Ok(s) if s.moving => continue,
-                Ok(_) => return Ok(()),
+                Ok(s) if s.moving => {
+                    self.last_position = Some(s.position);
+                    continue;
+                }
+                Ok(s) => {
+                    self.last_position = Some(s.position);
+                    return Ok(());
+                }
                 Err(e) => return Err(format!("the manipulator does not answer: {e}")),
             }
         }
@@ -134,7 +151,10 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
             Ok(()) => report.stopped = true,
             Err(e) => {
                 report.stop_error = Some(e.to_string());
-                return report;
+                if self.latched_at_start {
+                    return report;
+                }
+                return self.blind_lift(report, each_frame);
             }
         }
         if self.latched_at_start {
@@ -157,11 +177,9 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
             }
         };
         report.lift_from_um = Some(from);
+        let target = self.lift_target(from);
+        let z = target.z;
         let plan = self.safe;
-        let z = plan.clear_z_um.map_or(from.z + plan.min_lift_um, |clear| {
-            clear.max(from.z + plan.min_lift_um)
-        });
-        let target = Point3::new(from.x, from.y, z);
         let lift = Command::MoveTo {
             target,
             speed_um_per_s: plan.lift_speed_um_per_s,
@@ -185,6 +203,72 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
             }
         }
         report.final_position_um = self.rig.arm.position().ok();
+        report
+    }
+
+    /// Straight up from `from` to the clear height, at least [`SafeExitPlan::min_lift_um`].
+    fn lift_target(&self, from: Point3<mm_core::Um>) -> Point3<mm_core::Um> {
+        let plan = self.safe;
+        let z = plan.clear_z_um.map_or(from.z + plan.min_lift_um, |clear| {
+            clear.max(from.z + plan.min_lift_um)
+        });
+        Point3::new(from.x, from.y, z)
+    }
+
+    /// The Stop got no answer: send the lift anyway (module docs), let its time pass, and
+    /// confirm it only if the device answers a position read afterwards.
+    fn blind_lift(
+        &mut self,
+        mut report: SafeExitReport,
+        each_frame: &mut ExitFrame<'_, 'r, C, M, F>,
+    ) -> SafeExitReport {
+        let Some(from) = self.last_position else {
+            report.lift_error =
+                Some("the manipulator never reported a position, so no lift could be aimed".into());
+            return report;
+        };
+        report.lift_from_um = Some(from);
+        let target = self.lift_target(from);
+        let lift = Command::MoveTo {
+            target,
+            speed_um_per_s: self.safe.lift_speed_um_per_s,
+        };
+        // Its error is expected (no answer); the bytes went out all the same.
+        let sent = self.rig.arm.send(lift);
+        self.tell_command(lift, sent.is_ok());
+        let unanswered = sent.err().map(|e| e.to_string());
+        report.lift_unconfirmed = true;
+        let speed = self
+            .safe
+            .lift_speed_um_per_s
+            .min(self.rig.arm.effective_limits().max_speed_um_per_s);
+        let lift_frames = ((target.z - from.z) / speed / self.frame_interval_s())
+            .ceil()
+            .max(0.0) as u32;
+        for _ in 0..lift_frames.saturating_add(LIFT_EXTRA_FRAMES / 4) {
+            self.exit_frame(each_frame, true);
+        }
+        // A device whose replies came back meanwhile confirms (or denies) the lift.
+        match self.rig.arm.position() {
+            Ok(p) => {
+                report.final_position_um = Some(p);
+                report.lifted = p.z >= target.z - BLIND_LIFT_TOLERANCE_UM;
+                report.lift_unconfirmed = false;
+                if !report.lifted {
+                    report.lift_error = Some(format!(
+                        "the lift was sent without an answer and the tool is at z = {:.2} µm, below the clear height {:.2} µm",
+                        p.z, target.z
+                    ));
+                }
+            }
+            Err(e) => {
+                report.lift_error = Some(format!(
+                    "a Stop and a lift to z = {:.2} µm were sent, but the device did not answer ({}), so the lift could not be confirmed",
+                    target.z,
+                    unanswered.unwrap_or_else(|| e.to_string())
+                ));
+            }
+        }
         report
     }
 }

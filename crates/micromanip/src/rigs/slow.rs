@@ -3,14 +3,27 @@
 //! Dissection cuts at about 10 µm/s and lowers the needle by a few µm; an MPC cannot move that
 //! slowly, and ignores moves shorter than 1 µm (16 µsteps) on every axis without answering.
 //! [`SlowSutter`] keeps a *set point* that moves along the commanded path at the commanded
-//! speed on the driver's clock, and sends the controller a straight hop at its slowest speed
-//! whenever the set point is at least [`HOP_UM`] from where the last hop ended on some axis;
-//! the tool follows the set point in hops of about a micrometre. A new command continues from
-//! the set point, so a controller that sends a new velocity every frame still moves. The last
-//! remainder of a slow move, shorter than a hop, is reached by backing off [`BACK_OFF_UM`]
-//! behind the target along its largest axis and approaching it from behind (no overshoot past
-//! the target: a needle lowered into a section never goes deeper than asked). Fast moves go
-//! straight to the driver.
+//! speed on the driver's clock; the controller runs straight moves at its slowest speed
+//! (81.25 µm/s) that keep the tool near the set point, and a slow move counts as moving until
+//! the set point has arrived, so it takes the commanded time. Two ways, by command:
+//!
+//! - **Far targets** (a velocity, [`Manipulator::move_velocity`], or the move towards the end
+//!   of the box the guard turns a velocity into: the cut's controller, a new one every frame):
+//!   the tool *follows* the set point in hops of about a micrometre, one whenever the set point
+//!   is at least [`HOP_UM`] from where the last hop ended on some axis. A new command continues
+//!   from the set point, so a controller that sends a new velocity every frame still moves,
+//!   and the tool is never more than a hop from where the controller wants it.
+//! - **Near targets** (a [`Manipulator::move_to`] at most [`RUN_UM`] away: seeking, lowering,
+//!   calibration points): the tool goes there in *one straight run* at the slowest speed, ahead
+//!   of the set point, and waits for it. Hops move the tool for under one camera frame in
+//!   four, and the motion-cue detector, which needs the tool moving in 5 frames in a row, never
+//!   found a seeking tool moved so; a run of a seek square's side (8 µm at 0.2 µm/px) moves it
+//!   for 6 frames at 60 frames/s.
+//!
+//! The last remainder of a slow move, shorter than a hop, is reached by backing off
+//! [`BACK_OFF_UM`] behind the target along its largest axis and approaching it from behind (no
+//! overshoot past the target: a needle lowered into a section never goes deeper than asked).
+//! Fast moves go straight to the driver.
 
 use std::sync::Arc;
 
@@ -26,6 +39,9 @@ use mm_rig::{Manipulator, ManipulatorStatus, MotionLimits};
 pub const HOP_UM: f64 = 17.0 / 16.0;
 /// The last remainder of a slow move is approached from this far behind the target, µm.
 pub const BACK_OFF_UM: f64 = 2.0 * HOP_UM;
+/// A slow move to a target at most this far away is made in one straight run, µm (module
+/// docs): the tool is never further than this ahead of the set point.
+pub const RUN_UM: f64 = 12.0;
 /// Closer than this on every axis, a slow move has arrived, µm (one µstep).
 const ARRIVED_UM: f64 = 1.0 / 16.0;
 /// Poll interval of [`SlowSutter::wait_until_idle`].
@@ -39,6 +55,11 @@ struct SlowMove {
     started: Timestamp,
     /// Where the last hop was sent to.
     sent: Point3<Um>,
+    /// Point to point: runs of up to this lead the set point (module docs); 0 for velocity
+    /// moves, whose hops follow it.
+    run_um: f64,
+    /// Point to point: how far along the path the last run ended, µm.
+    sent_along_um: f64,
     /// The back-off point of the final approach, once it has been sent.
     backed_off: bool,
 }
@@ -106,15 +127,44 @@ impl SlowSutter {
         self.hops
     }
 
-    /// Where the set point of the slow move is now.
-    fn set_point(m: &SlowMove, now: Timestamp) -> Point3<Um> {
+    /// How far along its path the set point of the slow move is now, µm.
+    fn along(m: &SlowMove, now: Timestamp) -> f64 {
+        let length = (m.to - m.from).norm();
+        (m.speed_um_per_s * now.saturating_since(m.started).as_secs_f64()).min(length)
+    }
+
+    /// The point `along_um` along the slow move's path.
+    fn on_path(m: &SlowMove, along_um: f64) -> Point3<Um> {
         let path = m.to - m.from;
         let length = path.norm();
-        if length == 0.0 {
+        if length == 0.0 || along_um >= length {
             return m.to;
         }
-        let along = (m.speed_um_per_s * now.saturating_since(m.started).as_secs_f64()).min(length);
-        m.from + path * (along / length)
+        m.from + path * (along_um / length)
+    }
+
+    /// Where the set point of the slow move is now.
+    fn set_point(m: &SlowMove, now: Timestamp) -> Point3<Um> {
+        Self::on_path(m, Self::along(m, now))
+    }
+
+    /// Point to point: the next run, when the set point has caught up with the last one.
+    fn next_run(m: &mut SlowMove, now: Timestamp) -> Option<Point3<Um>> {
+        let length = (m.to - m.from).norm();
+        let along = Self::along(m, now);
+        if m.sent_along_um >= length || along < m.sent_along_um {
+            return None;
+        }
+        let mut end = (m.sent_along_um.max(along) + m.run_um).min(length);
+        if length - end < 0.5 * m.run_um {
+            // No short run at the end: the last one is up to one and a half long.
+            end = length;
+        }
+        let target = Self::on_path(m, end);
+        m.sent_along_um = end;
+        let (_, largest) = max_axis(target - m.sent);
+        // Shorter than a hop, the controller would ignore it: the final approach reaches it.
+        (largest.abs() >= HOP_UM).then_some(target)
     }
 
     /// Sends the next hop when the controller is idle and one is due; ends the slow move when
@@ -131,7 +181,14 @@ impl SlowSutter {
         let point = Self::set_point(&m, now);
         let to_point = point - m.sent;
         let (_, largest) = max_axis(to_point);
-        let hop = if largest.abs() >= HOP_UM {
+        let run = if m.run_um > 0.0 {
+            Self::next_run(&mut m, now)
+        } else {
+            None
+        };
+        let hop = if run.is_some() {
+            run
+        } else if m.run_um == 0.0 && largest.abs() >= HOP_UM {
             Some(point)
         } else if point == m.to {
             // The set point has arrived; the tool is within a hop of it.
@@ -160,11 +217,51 @@ impl SlowSutter {
             self.driver.move_to(target, SPEED_STEP_UM_PER_S)?;
             self.hops += 1;
             m.sent = target;
-            if self.slow.is_some() {
-                self.slow = Some(m);
-            }
+        }
+        if self.slow.is_some() {
+            self.slow = Some(m);
         }
         Ok(())
+    }
+}
+
+impl SlowSutter {
+    /// Starts a slow move to `target`; `run_um` as [`SlowMove::run_um`].
+    fn start_slow(
+        &mut self,
+        target: Point3<Um>,
+        speed_um_per_s: f64,
+        run_um: f64,
+    ) -> Result<(), SutterError> {
+        let now = self.clock.now();
+        // Continue from the set point of the move under way, or from where the tool is.
+        let (from, sent) = match &self.slow {
+            Some(m) => (Self::set_point(m, now), m.sent),
+            None => {
+                let here = self.driver.status()?.position;
+                (here, here)
+            }
+        };
+        // A run already under way counts as sent along the new path as far as it reaches, so a
+        // command repeated every frame does not send the tool on ahead each time.
+        let path = target - from;
+        let length = path.norm();
+        let sent_along_um = if length > 0.0 {
+            ((sent - from).dot(&path) / length).clamp(0.0, length)
+        } else {
+            0.0
+        };
+        self.slow = Some(SlowMove {
+            from,
+            to: target,
+            speed_um_per_s,
+            started: now,
+            sent,
+            run_um,
+            sent_along_um,
+            backed_off: false,
+        });
+        self.advance()
     }
 }
 
@@ -185,24 +282,18 @@ impl Manipulator for SlowSutter {
             // The driver names what is wrong.
             return self.driver.move_to(target, speed_um_per_s);
         }
-        let now = self.clock.now();
-        // Continue from the set point of the move under way, or from where the tool is.
-        let (from, sent) = match &self.slow {
-            Some(m) => (Self::set_point(m, now), m.sent),
-            None => {
-                let here = self.driver.status()?.position;
-                (here, here)
-            }
+        // A target within a run is reached in one run; a far one (the guard turns a velocity
+        // into a move towards the end of the box) is followed in hops.
+        let from = match &self.slow {
+            Some(m) => Self::set_point(m, self.clock.now()),
+            None => self.driver.status()?.position,
         };
-        self.slow = Some(SlowMove {
-            from,
-            to: target,
-            speed_um_per_s,
-            started: now,
-            sent,
-            backed_off: false,
-        });
-        self.advance()
+        let run_um = if (target - from).norm() <= RUN_UM {
+            RUN_UM
+        } else {
+            0.0
+        };
+        self.start_slow(target, speed_um_per_s, run_um)
     }
 
     fn move_velocity(&mut self, velocity_um_per_s: Vector3<Um>) -> Result<(), SutterError> {
@@ -227,7 +318,12 @@ impl Manipulator for SlowSutter {
             }
         }
         let t = if t_max.is_finite() { t_max.max(0.0) } else { 0.0 };
-        self.move_to(w.clamp(here + velocity_um_per_s * t), speed)
+        let target = w.clamp(here + velocity_um_per_s * t);
+        if !target.is_finite() {
+            // The driver names what is wrong.
+            return self.driver.move_to(target, speed);
+        }
+        self.start_slow(target, speed, 0.0)
     }
 
     fn stop(&mut self) -> Result<(), SutterError> {

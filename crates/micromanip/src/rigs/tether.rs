@@ -316,8 +316,9 @@ impl Pace for FakePace {
 }
 
 /// `--sim-fault` and `--sim-defocus-um` on a rig with an in-process fake: a fault makes the
-/// fake stop answering (the driver then times out, as with a cable pulled mid-move); a
-/// defocus moves the simulator's focal plane.
+/// fake stop answering while it still executes what it receives, as a device whose reply path
+/// has failed (the driver times out; the safe exit's blind lift still moves it); a defocus
+/// moves the simulator's focal plane.
 #[derive(Debug)]
 pub struct FakeDisturbance {
     /// The fake.

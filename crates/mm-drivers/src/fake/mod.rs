@@ -78,7 +78,8 @@ pub struct SerialFaults {
     pub delay_reply: Every,
     /// How late a delayed reply is.
     pub delay: Duration,
-    /// Answer nothing at all.
+    /// Answer nothing at all, as a device whose reply path has failed: the bytes it receives
+    /// are still executed (a `^C` stops a move, a move moves), but no reply leaves it.
     pub silent: bool,
 }
 

@@ -102,7 +102,9 @@ pub struct UdpFaults {
     /// Refuse `GOTO_POS` below 1 µm/s with an error (stand-in for the crash sensapex-py warns
     /// of).
     pub refuse_slow_speed: bool,
-    /// Answer nothing at all.
+    /// Send nothing at all, as a unit whose reply path has failed: what it receives is still
+    /// executed (a Stop stops it, a move moves it), but no ACK, response or notification
+    /// leaves it.
     pub silent: bool,
 }
 
