@@ -14,9 +14,9 @@
 //!   An MPC-200's slowest straight move is 81.25 µm/s and it ignores moves under 1 µm: near
 //!   targets go in one straight run, far ones (the cut) in ~1 µm hops that the tool lags
 //!   behind by up to a hop (`rigs::slow`), hence the larger error.
-//! - A Sensapex fake that goes silent mid-cut (`--sim-fault timeout@cutting:40`; it still
-//!   executes what it receives): the run stops in the cutting phase with a timeout, the Stop
-//!   and the lift are sent blind, the tip ends 7.6 µm above the section top, and the report
+//! - A Sensapex or Sutter fake that goes silent mid-cut (`--sim-fault timeout@cutting:40`; it
+//!   still executes what it receives): the run stops in the cutting phase with a timeout, the
+//!   lift is sent blind, the tip ends above the section top (Sensapex: 7.6 µm), and the report
 //!   says the lift could not be confirmed.
 
 #![allow(clippy::unwrap_used)] // test code: a panic is the failure report
@@ -131,50 +131,65 @@ fn dissect_over_the_sutter_fake_has_the_simulators_outcome() {
     assert_eq!(b["ending"]["status"], "completed");
 }
 
-#[test]
-fn a_sensapex_fake_that_goes_silent_mid_cut_is_lifted_blind_and_the_report_says_why() {
+/// A fake that goes silent mid-cut (it still executes what it receives, as a device whose
+/// reply path has failed) over the rig file `name`: the run stops in the cutting phase with a
+/// timeout, the lift goes out blind, the report says it could not be confirmed, and the fake's
+/// true axes (the simulated tool is placed on them every frame) end above the section, where
+/// the cut had the tip below it. Returns the report's safe exit.
+fn silent_mid_cut_is_lifted_blind(name: &str) -> (serde_json::Value, String) {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("silent");
-    let o = dissect(
-        &[
-            "--rig",
-            &rig("fake-sensapex.toml"),
-            "--sim-fault",
-            "timeout@cutting:40",
-        ],
-        &out,
-    );
+    let o = dissect(&["--rig", &rig(name), "--sim-fault", "timeout@cutting:40"], &out);
     assert!(!o.status.success());
     let err = stderr(&o);
+    assert!(err.contains("stopped during cutting"), "{name}: {err}");
     assert!(
-        err.contains("stopped during cutting") && err.contains("did not answer"),
-        "{err}"
+        err.contains("could not be confirmed") && err.contains("check the rig by hand"),
+        "{name}: {err}"
     );
-    assert!(err.contains("could not be confirmed"), "{err}");
     let folder = find_run_folder(dir.path(), "silent");
     let r = failed_report(&folder);
     let ending = &r["ending"];
-    assert_eq!(ending["status"], "stopped", "{ending}");
-    assert_eq!(ending["phase"], "cutting", "{ending}");
-    assert!(ending.to_string().contains("timeout"), "{ending}");
-    // The device's replies are lost, so nothing it says confirms the Stop or the lift...
+    assert_eq!(ending["status"], "stopped", "{name}: {ending}");
+    assert_eq!(ending["phase"], "cutting", "{name}: {ending}");
+    assert_eq!(ending["cause"]["fault"], "timeout", "{name}: {ending}");
+    // Nothing the device says confirms the lift...
     let exit = &ending["safe_exit"];
-    assert_eq!(exit["stopped"], false, "{exit}");
-    assert_eq!(exit["lifted"], false, "{exit}");
-    assert_eq!(exit["lift_unconfirmed"], true, "{exit}");
+    assert_eq!(exit["lifted"], false, "{name}: {exit}");
+    assert_eq!(exit["lift_unconfirmed"], true, "{name}: {exit}");
     assert!(
         exit["lift_error"]
             .as_str()
             .is_some_and(|e| e.contains("could not be confirmed")),
-        "{exit}"
+        "{name}: {exit}"
     );
-    // ...but it executed them: the fake's true axes (the simulated tool is placed on them
-    // every frame) end above the section, where the cut had the tip below it.
+    // ...but the device executed it.
     let above = r["truth_final_tip_above_section_um"].as_f64().unwrap();
-    assert!(above > 0.0, "the tip ends {above} µm above the section top");
+    assert!(
+        above > 0.0,
+        "{name}: the tip ends {above} µm above the section top"
+    );
     let commands = std::fs::read_to_string(folder.join("commands.csv")).unwrap();
     let last = commands.lines().last().unwrap();
-    assert!(last.contains("move_to") && last.ends_with("false"), "{last}");
+    assert!(
+        last.contains("move_to") && last.ends_with("false"),
+        "{name}: {last}"
+    );
+    eprintln!("{name}: silent mid-cut, the tip ends {above:.2} µm above the section top");
+    (exit.clone(), err)
+}
+
+#[test]
+fn a_sensapex_fake_that_goes_silent_mid_cut_is_lifted_blind_and_the_report_says_why() {
+    let (exit, err) = silent_mid_cut_is_lifted_blind("fake-sensapex.toml");
+    // A Sensapex Stop is a request that waits for its ACK.
+    assert_eq!(exit["stopped"], false, "{exit}");
+    assert!(err.contains("did not answer"), "{err}");
+}
+
+#[test]
+fn a_sutter_fake_that_goes_silent_mid_cut_is_lifted_blind_and_the_report_says_why() {
+    silent_mid_cut_is_lifted_blind("fake-sutter.toml");
 }
 
 /// The Sutter's slow moves (`rigs::slow`) on the fake's own axes, one frame (60 frames/s) at a

@@ -289,6 +289,12 @@ impl SafeExitReport {
     pub fn summary(&self) -> String {
         match (self.stopped, self.lifted) {
             (true, true) => "motion stopped, tool lifted".to_owned(),
+            (true, false) if self.lift_unconfirmed => format!(
+                "the manipulator stopped answering after the Stop; {}: check the rig by hand",
+                self.lift_error
+                    .as_deref()
+                    .unwrap_or("a lift was sent anyway, but it could not be confirmed")
+            ),
             (true, false) => format!(
                 "motion stopped, but the tool could not be lifted ({})",
                 self.lift_error.as_deref().unwrap_or("the lift did not finish")

@@ -24,6 +24,8 @@ use crate::run::Run;
 const STOP_FRAMES: u32 = 60;
 /// Frames allowed beyond the lift's own duration for it to finish.
 const LIFT_EXTRA_FRAMES: u32 = 120;
+/// How [`Run::wait_until_still`]'s error begins when the device did not answer.
+const NO_ANSWER: &str = "the manipulator does not answer";
 /// A blind lift counts as made when a later position read finds the tool this close below its
 /// target, µm.
 const BLIND_LIFT_TOLERANCE_UM: f64 = 0.5;
@@ -130,7 +132,7 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
                     self.last_position = Some(s.position);
                     return Ok(());
                 }
-                Err(e) => return Err(format!("the manipulator does not answer: {e}")),
+                Err(e) => return Err(format!("{NO_ANSWER}: {e}")),
             }
         }
         Err(format!("still moving after {frames} frames"))
@@ -163,6 +165,10 @@ impl<'r, C: Camera, M: Manipulator, F: Focus> Run<'r, C, M, F> {
             return report;
         }
         if let Err(e) = self.wait_until_still(STOP_FRAMES, each_frame, false) {
+            if e.starts_with(NO_ANSWER) {
+                // The Stop went out but nothing comes back: the lift goes blind.
+                return self.blind_lift(report, each_frame);
+            }
             report.lift_error = Some(format!("after the stop, {e}"));
             // Try again: a tool that keeps moving must not be left so.
             let again = self.rig.arm.stop();

@@ -32,7 +32,7 @@ use mm_drivers::sutter::proto::SPEED_STEP_UM_PER_S;
 use mm_drivers::sutter::{Sutter, SutterError};
 use mm_drivers::time::DriverClock;
 use mm_drivers::transport::SerialTransport;
-use mm_rig::{Manipulator, ManipulatorStatus, MotionLimits};
+use mm_rig::{DeviceError, Manipulator, ManipulatorStatus, MotionLimits, RigErrorKind};
 
 /// A hop is sent once the set point is this far from the last hop's end on some axis, µm
 /// (17 µsteps: the controller ignores moves under 16).
@@ -226,6 +226,24 @@ impl SlowSutter {
 }
 
 impl SlowSutter {
+    /// The controller did not answer the position read before a slow move (`error`). Hops need
+    /// position reads, so no slow move can be followed; a move *straight up* from the last
+    /// position it reported (the safe exit's lift, sent blind to a controller whose replies
+    /// may be all that failed) still goes, in one run at the slowest speed, as the tool leaves
+    /// the specimen. Any other move is not sent. The read's error is returned either way.
+    fn unanswered(&mut self, target: Point3<Um>, error: SutterError) -> Result<(), SutterError> {
+        let last = self.driver.last_position();
+        let straight_up = (target.x - last.x).abs() <= ARRIVED_UM
+            && (target.y - last.y).abs() <= ARRIVED_UM
+            && target.z > last.z;
+        if straight_up {
+            self.slow = None;
+            // Its own error (no answer) adds nothing to the read's.
+            let _ = self.driver.move_to(target, SPEED_STEP_UM_PER_S);
+        }
+        Err(error)
+    }
+
     /// Starts a slow move to `target`; `run_um` as [`SlowMove::run_um`].
     fn start_slow(
         &mut self,
@@ -237,10 +255,11 @@ impl SlowSutter {
         // Continue from the set point of the move under way, or from where the tool is.
         let (from, sent) = match &self.slow {
             Some(m) => (Self::set_point(m, now), m.sent),
-            None => {
-                let here = self.driver.status()?.position;
-                (here, here)
-            }
+            None => match self.driver.status() {
+                Ok(status) => (status.position, status.position),
+                Err(e) if e.kind() == RigErrorKind::Timeout => return self.unanswered(target, e),
+                Err(e) => return Err(e),
+            },
         };
         // A run already under way counts as sent along the new path as far as it reaches, so a
         // command repeated every frame does not send the tool on ahead each time.
@@ -286,7 +305,11 @@ impl Manipulator for SlowSutter {
         // into a move towards the end of the box) is followed in hops.
         let from = match &self.slow {
             Some(m) => Self::set_point(m, self.clock.now()),
-            None => self.driver.status()?.position,
+            None => match self.driver.status() {
+                Ok(status) => status.position,
+                Err(e) if e.kind() == RigErrorKind::Timeout => return self.unanswered(target, e),
+                Err(e) => return Err(e),
+            },
         };
         let run_um = if (target - from).norm() <= RUN_UM {
             RUN_UM

@@ -249,6 +249,11 @@ impl<T: Transport> Sutter<T> {
         self.stats
     }
 
+    /// The position the controller reported last (no command is sent).
+    pub fn last_position(&self) -> Point3<Um> {
+        Self::point(self.last)
+    }
+
     /// The latched fault of the last move (cleared by the next move).
     pub fn last_fault(&self) -> Option<&SutterError> {
         self.fault.as_ref()
