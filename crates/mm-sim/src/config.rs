@@ -97,9 +97,19 @@ pub struct OpticsConfig {
     pub wavelength_um: f64,
     /// Effective defocus blur relative to a fully filled aperture (condenser aperture < 1).
     pub defocus_blur_factor: f64,
-    /// Condenser numerical aperture: sets how fast the refraction halos of transparent
-    /// objects (glass pipettes) spread with defocus; a narrow condenser keeps them sharp.
+    /// Condenser numerical aperture: the spread of illumination angles, which blurs the
+    /// defocused pattern of a transparent object (a glass pipette) and softens the edge of the
+    /// objective's pupil; a narrow condenser keeps fringes sharp.
     pub condenser_na: f64,
+    /// Refractive index of the medium (bath, immersion) the tool sits in.
+    pub medium_refractive_index: f64,
+    /// True for an upright microscope (light travels up, +z, to an objective above the slide);
+    /// false for an inverted one. Decides on which side of focus a phase object shows which
+    /// pattern.
+    pub upright: bool,
+    /// Tilt of the illumination against the optical axis (a decentred condenser), along image x
+    /// and y: a defocused pattern shifts by its distance from focus times tan(tilt).
+    pub illumination_tilt_deg: [f64; 2],
     /// Height of the focal plane above the slide at the start.
     pub focal_plane_z_um: f64,
     /// Extra blur of the whole image (dirty optics, DFTS adverse case), Gaussian sigma.
@@ -164,12 +174,14 @@ pub struct NeedleConfig {
     pub azimuth_deg: f64,
     /// Fraction of light a steel needle blocks.
     pub opacity: f64,
+    /// Growth of the radius beyond the cone, per µm² of distance from the tip (radius =
+    /// tip radius + s·tan(taper) + this·s²), 1/µm: a pulled pipette widens faster up its shank.
+    pub taper_curvature_per_um: f64,
     /// Glass: inner radius as a fraction of the outer radius (wall thickness).
     pub glass_inner_fraction: f64,
-    /// Glass: light absorbed through the thickest glass.
-    pub glass_absorption: f64,
-    /// Glass: refractive-index difference between glass and medium (phase contrast, TIE).
-    pub glass_index_contrast: f64,
+    /// Glass: refractive index of the glass (borosilicate ≈ 1.47); its difference to the
+    /// medium's sets the phase delay.
+    pub glass_refractive_index: f64,
 }
 
 /// Kinds of specimen.
@@ -329,7 +341,25 @@ pub const KEYS: &[KeyDoc] = &[
         "optics.condenser_na",
         0.01,
         1.4,
-        "condenser NA; how fast halos of transparent objects spread with defocus",
+        "condenser NA; blur of a glass pipette's defocused pattern, softness of the pupil edge",
+    ),
+    key(
+        "optics.medium_refractive_index",
+        1.0,
+        1.6,
+        "refractive index of the bath or immersion medium",
+    ),
+    key(
+        "optics.upright",
+        f64::NAN,
+        f64::NAN,
+        "true: upright microscope (light travels up); false: inverted (light travels down)",
+    ),
+    key(
+        "optics.illumination_tilt_deg",
+        -10.0,
+        10.0,
+        "[x, y] tilt of the illumination (decentred condenser), degrees; shifts defocused patterns",
     ),
     key(
         "optics.focal_plane_z_um",
@@ -448,22 +478,22 @@ pub const KEYS: &[KeyDoc] = &[
         "fraction of light a steel needle blocks",
     ),
     key(
+        "needle.taper_curvature_per_um",
+        0.0,
+        0.05,
+        "radius growth beyond the cone: radius = tip + s·tan(taper) + this·s², 1/µm",
+    ),
+    key(
         "needle.glass_inner_fraction",
         0.0,
         0.95,
         "glass: inner radius / outer radius",
     ),
     key(
-        "needle.glass_absorption",
-        0.0,
+        "needle.glass_refractive_index",
         1.0,
-        "glass: light absorbed through the thickest glass",
-    ),
-    key(
-        "needle.glass_index_contrast",
-        0.0,
-        1.0,
-        "glass: refractive-index step glass/medium; defocus contrast by transport of intensity",
+        2.5,
+        "glass: refractive index of the glass (borosilicate ≈ 1.47)",
     ),
     key(
         "specimen.kind",
@@ -604,6 +634,9 @@ impl SimConfig {
                 wavelength_um: 0.55,
                 defocus_blur_factor: 0.6,
                 condenser_na: 0.1,
+                medium_refractive_index: 1.335,
+                upright: false,
+                illumination_tilt_deg: [0.0, 0.0],
                 focal_plane_z_um: 2.5,
                 extra_blur_px: 0.0,
                 focus_range_um: [-2000.0, 2000.0],
@@ -630,9 +663,9 @@ impl SimConfig {
                 elevation_deg: 35.0,
                 azimuth_deg: -30.0,
                 opacity: 0.97,
+                taper_curvature_per_um: 0.0,
                 glass_inner_fraction: 0.65,
-                glass_absorption: 0.04,
-                glass_index_contrast: 0.06,
+                glass_refractive_index: 1.47,
             },
             specimen: SpecimenConfig {
                 kind: SpecimenKind::Tissue,
@@ -682,15 +715,29 @@ impl SimConfig {
             }
             Scene::Pipette => {
                 let mut c = tissue_like;
-                // holypipette-like: 40x, ~0.19 µm/px, monochrome 8-bit, glass pipette in a bath.
+                // holypipette-like: 40x, 0.1875 µm/px, monochrome 8-bit, a glass pipette in a bath
+                // on an upright rig. The optics and the pipette's shape were FITTED to the
+                // holypipette focus stack `stacks_2017-11-02/stack0.*` (docs/pipette.md), so the
+                // realism test against that stack is not held out.
                 c.camera.color = false;
                 c.camera.pixel_pitch_um = 6.0;
+                // The holypipette frames are evenly lit (corners within 2 grey levels of the
+                // centre) with the bath at 162 of 255.
+                c.camera.vignetting = 0.0;
+                c.camera.illumination_electrons_per_ms = 1850.0;
                 c.optics.focal_plane_z_um = 50.0;
+                c.optics.upright = true;
+                c.optics.numerical_aperture = 0.56;
+                c.optics.condenser_na = 0.088;
+                c.optics.illumination_tilt_deg = [0.0, 0.66];
                 c.needle.kind = NeedleKind::Glass;
-                c.needle.tip_radius_um = 0.8;
-                c.needle.taper_half_angle_deg = 5.0;
-                c.needle.elevation_deg = 15.0;
-                c.needle.azimuth_deg = 0.0;
+                c.needle.tip_radius_um = 0.64;
+                c.needle.taper_half_angle_deg = 5.85;
+                c.needle.taper_curvature_per_um = 0.0;
+                c.needle.glass_inner_fraction = 0.632;
+                c.needle.glass_refractive_index = 1.455;
+                c.needle.elevation_deg = 33.2;
+                c.needle.azimuth_deg = -3.5;
                 // A bath with a faintly uneven background, as in the holypipette frames.
                 c.specimen.kind = SpecimenKind::Clutter;
                 c.specimen.clutter = ClutterParams::clean();

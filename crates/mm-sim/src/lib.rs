@@ -8,8 +8,9 @@
 //! masks, true focus) behind an evaluation API ([`GroundTruth`]) that algorithm crates cannot
 //! reach. It models what makes the real problem hard:
 //! - optics: µm per pixel from magnification and pixel pitch; defocus blur growing with the
-//!   distance from the focal plane, per point along the tilted needle; a glass pipette that is
-//!   a phase object, faint in focus ([`needle`], [`optics`]);
+//!   distance from the focal plane, per point along the tilted needle ([`needle`], [`optics`]);
+//!   a glass pipette as a phase object whose dark cone, bright lumen and fringes come from
+//!   wave optics, per point along its tilted shank ([`glass`]);
 //! - camera: shot and read noise, black level, vignetting, 8- or 12-bit, a Bayer mosaic for
 //!   colour ([`sensor`], [`bayer`]);
 //! - manipulator: latency, speed and acceleration limits, step resolution, backlash, vibration,
@@ -61,6 +62,7 @@ pub mod config;
 pub mod cutting;
 pub mod embryo;
 pub mod eval;
+pub mod glass;
 pub mod motion;
 pub mod motions;
 pub mod needle;

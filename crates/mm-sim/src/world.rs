@@ -8,10 +8,11 @@ use mm_rig::{Command, RigErrorKind};
 use nalgebra::{Matrix3, Rotation3, Unit, Vector3 as NVector3};
 
 use crate::bayer;
-use crate::config::{SimConfig, SpecimenKind};
+use crate::config::{NeedleKind, SimConfig, SpecimenKind};
 use crate::cutting::{GrooveLayer, Stroke};
+use crate::glass::GlassRenderer;
 use crate::motion::{Mechanics, SUBSTEP_NS};
-use crate::needle::{NeedlePose, NeedleRenderer};
+use crate::needle::{NeedlePose, NeedleRenderer, RowSpan};
 use crate::optics::{blur, BlurScratch, Optics, NEGLIGIBLE_SIGMA_PX};
 use crate::rng::SimRng;
 use crate::sensor::{digitise_row, NoiseLanes, Readout};
@@ -39,6 +40,51 @@ const REBLUR_TOLERANCE_PX: f64 = 0.02;
 const STROKE_STEP_PX: f64 = 0.5;
 /// Groove floor is a little darker than clear paraffin (compressed, roughened wax).
 const GROOVE_TRANSMITTANCE_FACTOR: f32 = 0.97;
+
+/// The tool's renderer: an opaque needle's silhouette or a glass pipette's wave optics.
+#[derive(Debug)]
+enum ToolRenderer {
+    Steel(NeedleRenderer),
+    Glass(Box<GlassRenderer>),
+}
+
+impl ToolRenderer {
+    fn new(config: &SimConfig, optics: Optics) -> Self {
+        match config.needle.kind {
+            NeedleKind::Steel => Self::Steel(NeedleRenderer::new(config.needle.clone(), optics)),
+            NeedleKind::Glass => Self::Glass(Box::new(GlassRenderer::new(config))),
+        }
+    }
+
+    /// Unit vector, in the image, from the tip towards the shank.
+    fn axis(&self) -> (f64, f64) {
+        match self {
+            Self::Steel(r) => r.axis(),
+            Self::Glass(r) => r.optics().axis,
+        }
+    }
+
+    fn clear(&mut self, factor: &mut [f32], width: usize, channels: usize) {
+        match self {
+            Self::Steel(r) => r.clear(factor, width, channels),
+            Self::Glass(r) => r.clear(factor, width, channels),
+        }
+    }
+
+    fn draw(&mut self, pose: NeedlePose, factor: &mut [f32], width: usize, height: usize, channels: usize) {
+        match self {
+            Self::Steel(r) => r.draw(pose, factor, width, height, channels),
+            Self::Glass(r) => r.draw(pose, factor, width, height, channels),
+        }
+    }
+
+    fn spans(&self) -> &[RowSpan] {
+        match self {
+            Self::Steel(r) => r.spans(),
+            Self::Glass(r) => r.spans(),
+        }
+    }
+}
 
 /// Ground truth about the tip at one frame's mid-exposure.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -86,7 +132,7 @@ pub(crate) struct World {
     noise_row: Vec<f32>,
     pub noise: NoiseLanes,
     blur_scratch: BlurScratch,
-    needle: NeedleRenderer,
+    needle: ToolRenderer,
     pub mech: Mechanics,
     pub stage_from_robot: Affine3<Stage, Um>,
     pub clock: SimClock,
@@ -168,7 +214,7 @@ impl World {
 
         let mech = Mechanics::new(m.clone(), home, SimRng::new(seed, STREAM_MECHANICS));
         let noise = NoiseLanes::new(&mut SimRng::new(seed, STREAM_NOISE));
-        let needle = NeedleRenderer::new(config.needle.clone(), optics);
+        let needle = ToolRenderer::new(&config, optics);
         Self {
             focal_z_um: config.optics.focal_plane_z_um,
             seed,
