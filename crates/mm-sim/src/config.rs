@@ -1,5 +1,5 @@
 //! The simulator's configuration: TOML sections `[camera]`, `[optics]`, `[manipulator]`,
-//! `[needle]`, `[specimen]` and `[cutting]`, with per-scene defaults.
+//! `[needle]`, `[specimen]`, `[cutting]` and `[background]`, with per-scene defaults.
 //!
 //! A user file is laid over the scene's defaults: every key is optional, an unknown key or a
 //! value of the wrong type is rejected naming the key and what is allowed, and every number is
@@ -222,6 +222,25 @@ pub struct CuttingConfig {
     pub damage_tolerance_um: f64,
 }
 
+/// What the optics add to every frame and that stays put in the image whatever the stage or
+/// the focus does: uneven illumination and the out-of-focus images of dust on the optics.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BackgroundConfig {
+    /// Relative standard deviation of the mottled unevenness of the illumination (0 = even).
+    pub unevenness: f64,
+    /// Size of the largest blotches of the unevenness (finer octaves follow).
+    pub unevenness_scale_um: f64,
+    /// Out-of-focus dust motes per mm² of the field of view.
+    pub dust_per_mm2: f64,
+    /// Range of the motes' distance from focus, in the specimen's µm.
+    pub dust_defocus_um: [f64; 2],
+    /// Range of the motes' diameters, in the specimen's µm.
+    pub dust_diameter_um: [f64; 2],
+    /// Optical density of a mote; it also delays the light by this many radians.
+    pub dust_density: f64,
+}
+
 /// The whole simulator configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -238,6 +257,8 @@ pub struct SimConfig {
     pub specimen: SpecimenConfig,
     /// Cutting.
     pub cutting: CuttingConfig,
+    /// Fixed-pattern background of the optics.
+    pub background: BackgroundConfig,
 }
 
 /// Documentation and allowed range of one numeric (or choice) key.
@@ -514,6 +535,42 @@ pub const KEYS: &[KeyDoc] = &[
         "transmittance of clear paraffin or medium",
     ),
     key(
+        "background.unevenness",
+        0.0,
+        0.5,
+        "relative standard deviation of the illumination's mottle (0 = even)",
+    ),
+    key(
+        "background.unevenness_scale_um",
+        1.0,
+        100_000.0,
+        "size of the unevenness's largest blotches, µm",
+    ),
+    key(
+        "background.dust_per_mm2",
+        0.0,
+        10_000.0,
+        "out-of-focus dust motes on the optics per mm² of the field of view",
+    ),
+    key(
+        "background.dust_defocus_um",
+        1.0,
+        1000.0,
+        "[min, max] distance of the motes from focus, specimen µm (sets their rings' size)",
+    ),
+    key(
+        "background.dust_diameter_um",
+        0.1,
+        100.0,
+        "[min, max] diameter of a mote, specimen µm",
+    ),
+    key(
+        "background.dust_density",
+        0.0,
+        3.0,
+        "optical density of a mote (it also delays the light by this many radians)",
+    ),
+    key(
         "cutting.min_groove_width_um",
         0.05,
         100.0,
@@ -678,6 +735,14 @@ impl SimConfig {
                 min_groove_width_um: 1.0,
                 damage_tolerance_um: 1.0,
             },
+            background: BackgroundConfig {
+                unevenness: 0.0,
+                unevenness_scale_um: 20.0,
+                dust_per_mm2: 0.0,
+                dust_defocus_um: [20.0, 80.0],
+                dust_diameter_um: [1.0, 4.0],
+                dust_density: 0.3,
+            },
         };
         match scene {
             Scene::Tissue => tissue_like,
@@ -738,6 +803,16 @@ impl SimConfig {
                 c.needle.glass_refractive_index = 1.455;
                 c.needle.elevation_deg = 33.2;
                 c.needle.azimuth_deg = -3.5;
+                // The holypipette background: blotches (1.5 % standard deviation) 2–5 µm across
+                // and a few faint rings 3–4 µm wide, the out-of-focus images of dust (about five
+                // a frame).
+                c.background.unevenness = 0.015;
+                c.background.unevenness_scale_um = 5.0;
+                c.background.dust_per_mm2 = 100.0;
+                // Faint rings (a few grey levels) 20–30 px across: weak motes a few µm from focus
+                // in the image's scale.
+                c.background.dust_defocus_um = [4.0, 10.0];
+                c.background.dust_density = 0.08;
                 // A bath with a faintly uneven background, as in the holypipette frames.
                 c.specimen.kind = SpecimenKind::Clutter;
                 c.specimen.clutter = ClutterParams::clean();
@@ -833,6 +908,14 @@ impl SimConfig {
                 self.optics.focal_plane_z_um.to_string(),
                 &format!("outside optics.focus_range_um [{lo}, {hi}]"),
             ));
+        }
+        for (key, [lo, hi]) in [
+            ("background.dust_defocus_um", self.background.dust_defocus_um),
+            ("background.dust_diameter_um", self.background.dust_diameter_um),
+        ] {
+            if lo > hi {
+                return Err(invalid(key, format!("[{lo}, {hi}]"), "min must not exceed max"));
+            }
         }
         let sections: [(&str, Result<(), crate::specimen::ParamError>); 2] = [
             ("specimen.tissue", self.specimen.tissue.validate()),

@@ -15,11 +15,12 @@
 //! **Thin element.** The glass delays the light by its optical path difference:
 //! `t(u, v) = exp(i·φ)`, `φ = (2π/λ)·(n_glass − n_medium)·T(u, v)` (Goodman, *Introduction to
 //! Fourier Optics*, 3rd ed., §5.1: the thin lens's `exp[jk(n − 1)Δ(x, y)]`, in a medium rather
-//! than in air). Where the
-//! phase changes by more than ~1.5 pupil cut-off frequencies per µm, the glass deflects light
-//! beyond the objective's aperture (by stationary phase a region of local frequency `|∇φ|/2π`
-//! sends its light there), so such samples are faded out smoothly: physically they are dark
-//! anyway, and sampled at 0.09 µm they would otherwise alias back into the pupil.
+//! than in air). Near the glass's edges the phase turns faster than any grid can sample it: each
+//! grid cell takes the mean transmission over sub-samples an eighth of a pixel apart (the grid's
+//! anti-aliasing filter), and where the phase changes by more than ~1.5 pupil cut-off
+//! frequencies per µm the sub-samples fade out smoothly: by stationary phase a region of local
+//! frequency `|∇φ|/2π` sends its light there, beyond the objective's aperture, so it is dark
+//! anyway, and sampled it would alias back into the pupil.
 //!
 //! **Propagation.** The field in the focal plane, a distance `Δ` downstream of the glass, is
 //! `E = F⁻¹{ F{t} · H }` with the angular spectrum transfer function of the medium (Goodman
@@ -52,11 +53,15 @@
 //! # Cost
 //! The image of the pipette relative to its apex depends only on the apex's distance from focus,
 //! so it is computed per focus offset, quantised to [`FOCUS_STEP_UM`], as a [`GlassPlane`] in the
-//! pipette's own frame (columns one pixel apart along the axis, samples half a pixel apart across
-//! it), kept in a small cache, and each frame blends the two planes that bracket the offset and
-//! resamples them bilinearly at the apex's sub-pixel position. The object spectra of the columns
-//! do not depend on focus and are kept too. A new plane costs milliseconds; a frame from cached
-//! planes costs the resampling (`benches/bench_render.rs`).
+//! pipette's own frame, kept in a small cache; each frame blends the two planes that bracket the
+//! offset and resamples them bilinearly at the apex's sub-pixel position. A plane holds its
+//! pattern at the resolution it needs: one pixel along the axis and half a pixel across it near
+//! the tip, coarser levels up the shank where the condenser has blurred the fringes (a stretch of
+//! level `L` samples 2^L times coarser), so what a frame reads stays in cache; and a row of the
+//! image samples the pattern only every few pixels where it is smooth on that scale, linearly in
+//! between. The object spectra of the columns do not depend on focus and are kept too. A new plane
+//! costs tens of milliseconds; a frame from cached planes costs the resampling
+//! (`benches/bench_render.rs`, `docs/pipette.md`).
 //!
 //! # Ground truth
 //! The glass starts at `u = 0`: the apex the simulator reports is the apex rendered.
@@ -88,7 +93,7 @@ const V_STEP_PX: f64 = 0.5;
 const SUB_SAMPLE_PX: f64 = 0.125;
 /// Fade-out of steep phase (see the module docs), in units of the pupil cut-off frequency ...
 const DAMP_FROM_CUTOFFS: f64 = 1.5;
-/// ... up to this fraction of the sampling's Nyquist frequency, where the light is gone.
+/// ... up to this fraction of the sub-samples' Nyquist frequency, where the light is gone.
 const DAMP_TO_NYQUIST: f64 = 0.9;
 /// Deviations from the background below this are not drawn: two thirds of a grey level on a
 /// background at 162 of 255, a third of the shot noise there.
@@ -550,108 +555,48 @@ fn lerp_profiles(a: &[f32], b: &[f32], t: f32) -> Vec<f32> {
         .collect()
 }
 
-/// How a plane's grid is laid out: in rows along the axis (for a pipette that lies closer to
-/// the image rows, so a row of pixels reads memory in order) or across it.
+/// How a grid is laid out: in rows along the axis (for a pipette that lies closer to the image
+/// rows, so a row of pixels reads memory in order) or across it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Layout {
-    /// Grid rows of constant `v` (half a pixel apart), samples one pixel apart in `u`.
+    /// Grid rows of constant `v`, samples along `u`.
     AlongAxis,
-    /// Grid rows of constant `u` (one pixel apart), samples half a pixel apart in `v`.
+    /// Grid rows of constant `u`, samples along `v`.
     AcrossAxis,
 }
 
-/// The pipette's intensity (background = 1) for one apex focus offset, in the pipette's frame
-/// relative to the apex: `u` px along the axis towards the shank, `v` px across it; a grid of
-/// `n_columns` columns one pixel apart from `u0_px` by `n_across` samples `V_STEP_PX` apart,
-/// centred on the axis.
+/// Resolution levels of a plane: level `L` samples every `2^L` px along the axis and every
+/// `V_STEP_PX·2^L` across it, and serves where the pattern's blur sigma is at least
+/// `2^L·V_STEP_PX / STEP_PER_SIGMA` (bilinear interpolation over a third of a Gaussian's sigma
+/// is within about 1 % of it). Far up the shank, far from focus, the coarse levels hold a
+/// pattern of thousands of pixels in a grid that stays in cache.
+const LEVELS: usize = 4;
+/// The sampling step is at most this fraction of the local blur sigma.
+const STEP_PER_SIGMA: f64 = 1.0 / 3.0;
+/// A stretch of one level is at least this long (px): shorter ones join the finer neighbour.
+const MIN_STRETCH_PX: usize = 32;
+
+/// A stretch of a plane along the axis, sampled on one grid of one level.
 #[derive(Clone, Debug)]
-pub struct GlassPlane {
-    /// The (quantised) apex focus offset, µm.
-    pub apex_offset_um: f64,
+struct Stretch {
+    /// u (px) of grid column 0.
     u0_px: f64,
+    level: usize,
     n_columns: usize,
     n_across: usize,
     layout: Layout,
     grid: Vec<f32>,
-    /// Half-width (px) of the widest column in each block of [`ENVELOPE_BLOCK`] columns.
-    envelope: Vec<f32>,
 }
 
-/// Columns per block of a plane's envelope (used to find each row's span).
-const ENVELOPE_BLOCK: usize = 32;
-
-/// A line through a plane's grid: grid coordinates `slow + k·d_slow`, `fast + k·d_fast` of
-/// pixel `k` of a row of the image.
-#[derive(Clone, Copy, Debug)]
-struct GridLine {
-    slow: f64,
-    d_slow: f64,
-    fast: f64,
-    d_fast: f64,
-}
-
-impl GlassPlane {
-    /// Builds the grid from columns one pixel apart from `u0_px`, each a profile centred on the
-    /// axis at `V_STEP_PX` (odd length; empty = no pattern; 1 beyond its ends).
-    fn from_columns(apex_offset_um: f64, u0_px: f64, columns: &[Vec<f32>], layout: Layout) -> Self {
-        let half = |c: &Vec<f32>| c.len() / 2;
-        let envelope = columns
-            .chunks(ENVELOPE_BLOCK)
-            .map(|chunk| {
-                chunk
-                    .iter()
-                    .map(|c| (half(c) as f64 * V_STEP_PX) as f32)
-                    .fold(0.0, f32::max)
-            })
-            .collect();
-        let max_half = columns.iter().map(half).max().unwrap_or(0);
-        let (n_columns, n_across) = (columns.len(), 2 * max_half + 1);
-        let mut grid = vec![1.0f32; n_columns * n_across];
-        for (c, column) in columns.iter().enumerate() {
-            let first = max_half - half(column);
-            for (k, &value) in column.iter().enumerate() {
-                let j = first + k;
-                match layout {
-                    Layout::AlongAxis => grid[j * n_columns + c] = value,
-                    Layout::AcrossAxis => grid[c * n_across + j] = value,
-                }
-            }
-        }
-        Self {
-            apex_offset_um,
-            u0_px,
-            n_columns,
-            n_across,
-            layout,
-            grid,
-            envelope,
-        }
+impl Stretch {
+    /// Grid columns per pixel along the axis.
+    fn columns_per_px(&self) -> f64 {
+        1.0 / (1usize << self.level) as f64
     }
 
-    /// u range covered, px: first and last column.
-    pub fn u_range_px(&self) -> (f64, f64) {
-        (self.u0_px, self.u0_px + self.n_columns as f64 - 1.0)
-    }
-
-    /// Samples held.
-    pub fn sample_count(&self) -> usize {
-        self.grid.len()
-    }
-
-    /// Half-width (px) of the widest column.
-    pub fn max_half_width_px(&self) -> f32 {
-        self.envelope.iter().copied().fold(0.0, f32::max)
-    }
-
-    /// Grid coordinates (slow, fast) of `(u_px, v_px)`.
-    #[inline(always)]
-    fn grid_coordinates(&self, u_px: f64, v_px: f64) -> (f64, f64) {
-        let column = u_px - self.u0_px;
-        let across = v_px / V_STEP_PX + (self.n_across / 2) as f64;
-        match self.layout {
-            Layout::AlongAxis => (across, column),
-            Layout::AcrossAxis => (column, across),
-        }
+    /// Grid samples per pixel across it.
+    fn samples_per_px(&self) -> f64 {
+        1.0 / (V_STEP_PX * (1usize << self.level) as f64)
     }
 
     /// (rows, samples per row) of the grid.
@@ -662,20 +607,19 @@ impl GlassPlane {
         }
     }
 
-    /// Intensity at `u_px` behind the apex and `v_px` across the axis (1 outside the grid),
-    /// bilinear between the samples.
-    pub fn sample(&self, u_px: f64, v_px: f64) -> f32 {
-        let (slow, fast) = self.grid_coordinates(u_px, v_px);
+    /// Intensity at `(u_px, v_px)`, bilinear; 1 outside the grid.
+    #[inline(always)]
+    fn sample(&self, u_px: f64, v_px: f64) -> f32 {
+        let column = ((u_px - self.u0_px) * self.columns_per_px()) as f32;
+        let across = (v_px * self.samples_per_px()) as f32 + (self.n_across / 2) as f32;
+        let (slow, fast) = match self.layout {
+            Layout::AlongAxis => (across, column),
+            Layout::AcrossAxis => (column, across),
+        };
         let (rows, stride) = self.grid_shape();
-        if !(slow >= 0.0 && fast >= 0.0 && slow < (rows - 1) as f64 && fast < (stride - 1) as f64) {
+        if !(slow >= 0.0 && fast >= 0.0 && slow < (rows - 1) as f32 && fast < (stride - 1) as f32) {
             return 1.0;
         }
-        self.bilinear(slow as f32, fast as f32, stride)
-    }
-
-    /// Bilinear interpolation at grid coordinates inside `[0, rows − 1) × [0, stride − 1)`.
-    #[inline(always)]
-    fn bilinear(&self, slow: f32, fast: f32, stride: usize) -> f32 {
         // Both are non-negative here, so truncation is the floor (and f32 → i32 is one
         // instruction, where f64 → usize is a dozen).
         let (si, fi) = (slow as i32, fast as i32);
@@ -687,69 +631,194 @@ impl GlassPlane {
         let far = c + tf * (d - c);
         near + ts * (far - near)
     }
+}
 
-    /// The line through the grid of a row of pixels starting at `(u_px, v_px)` and stepping by
-    /// `(du, dv)` per pixel.
-    fn grid_line(&self, u_px: f64, v_px: f64, du: f64, dv: f64) -> GridLine {
-        let (slow, fast) = self.grid_coordinates(u_px, v_px);
-        let (d_slow, d_fast) = match self.layout {
-            Layout::AlongAxis => (dv / V_STEP_PX, du),
-            Layout::AcrossAxis => (du, dv / V_STEP_PX),
-        };
-        GridLine {
-            slow,
-            d_slow,
-            fast,
-            d_fast,
+/// The pipette's intensity (background = 1) for one apex focus offset, in the pipette's frame
+/// relative to the apex: `u` px along the axis towards the shank, `v` px across it; stretches
+/// of grids along the axis, finer where the pattern is sharp.
+#[derive(Clone, Debug)]
+pub struct GlassPlane {
+    /// The (quantised) apex focus offset, µm.
+    pub apex_offset_um: f64,
+    /// How far behind the apex it was asked to reach, px (it reaches a little further).
+    pub extent_px: f64,
+    u0_px: f64,
+    n_columns: usize,
+    stretches: Vec<Stretch>,
+    /// For each pixel column from `u0_px`, the stretch serving it.
+    stretch_of_column: Vec<u16>,
+    /// Half-width (px) of the widest column in each block of [`ENVELOPE_BLOCK`] columns.
+    envelope: Vec<f32>,
+    /// Per block of columns, the smallest blur sigma (px) of its pattern, which sets how far
+    /// apart a row of the image may sample it (see [`GlassRenderer::draw`]).
+    block_sigma_px: Vec<f32>,
+}
+
+/// The steepest a pattern line runs against the axis (tan): the outer fringes fan out at the
+/// taper plus their own spread, under 20°. A row of the image crosses the pattern's detail at
+/// most this much plus its own slope across the axis per pixel.
+const PATTERN_SLOPE: f64 = 0.4;
+
+/// Largest sampling step along a row of the image, px.
+const MAX_STEP_PX: usize = 16;
+/// Columns per block of a plane's envelope (used to find each row's span).
+const ENVELOPE_BLOCK: usize = 32;
+
+/// The coarsest level whose sampling is fine enough for a blur of `sigma_px`.
+fn level_for(sigma_px: f64) -> usize {
+    (0..LEVELS)
+        .rev()
+        .find(|&l| V_STEP_PX * (1usize << l) as f64 <= STEP_PER_SIGMA * sigma_px)
+        .unwrap_or(0)
+}
+
+impl GlassPlane {
+    /// Builds the plane from columns one pixel apart from `u0_px`, each a profile centred on the
+    /// axis at `V_STEP_PX` (odd length; empty = no pattern; 1 beyond its ends), whose finest
+    /// detail has a blur of `sigma_px[c]`.
+    fn from_columns(
+        apex_offset_um: f64,
+        u0_px: f64,
+        columns: &[Vec<f32>],
+        sigma_px: &[f64],
+        layout: Layout,
+    ) -> Self {
+        let half = |c: &Vec<f32>| c.len() / 2;
+        let envelope = columns
+            .chunks(ENVELOPE_BLOCK)
+            .map(|chunk| {
+                chunk
+                    .iter()
+                    .map(|c| (half(c) as f64 * V_STEP_PX) as f32)
+                    .fold(0.0, f32::max)
+            })
+            .collect();
+        let block_sigma_px = sigma_px
+            .chunks(ENVELOPE_BLOCK)
+            .map(|chunk| chunk.iter().copied().fold(f64::MAX, f64::min) as f32)
+            .collect();
+        // Runs of columns by level (the finest of each block of MIN_STRETCH_PX, so no run is
+        // shorter than that).
+        let mut runs: Vec<(usize, usize, usize)> = Vec::new(); // (first column, end, level)
+        for (b, chunk) in sigma_px.chunks(MIN_STRETCH_PX).enumerate() {
+            let level = level_for(chunk.iter().copied().fold(f64::MAX, f64::min));
+            let (first, end) = (b * MIN_STRETCH_PX, b * MIN_STRETCH_PX + chunk.len());
+            match runs.last_mut() {
+                Some(last) if last.2 == level => last.1 = end,
+                _ => runs.push((first, end, level)),
+            }
+        }
+        let mut stretch_of_column = vec![0u16; columns.len()];
+        let stretches = runs
+            .iter()
+            .enumerate()
+            .map(|(index, &(first, end, level))| {
+                stretch_of_column[first..end].fill(index as u16);
+                let step = 1usize << level;
+                // Grid columns every `step` px from `first`, one past `end` for the bilinear.
+                let grid_columns: Vec<usize> = (first..)
+                    .step_by(step)
+                    .take_while(|&c| c < end + step)
+                    .map(|c| c.min(columns.len() - 1))
+                    .collect();
+                let sub = 1usize << level; // profile samples per grid sample across
+                let max_half = grid_columns
+                    .iter()
+                    .map(|&c| half(&columns[c]) / sub)
+                    .max()
+                    .unwrap_or(0);
+                let (n_columns, n_across) = (grid_columns.len(), 2 * max_half + 1);
+                let mut grid = vec![1.0f32; n_columns * n_across];
+                for (gc, &c) in grid_columns.iter().enumerate() {
+                    let column = &columns[c];
+                    if column.is_empty() {
+                        continue;
+                    }
+                    let h = half(column);
+                    for m in 0..=2 * (h / sub) {
+                        let offset = m as i64 - (h / sub) as i64;
+                        let value = column[(h as i64 + offset * sub as i64) as usize];
+                        let j = (max_half as i64 + offset) as usize;
+                        match layout {
+                            Layout::AlongAxis => grid[j * n_columns + gc] = value,
+                            Layout::AcrossAxis => grid[gc * n_across + j] = value,
+                        }
+                    }
+                }
+                Stretch {
+                    u0_px: u0_px + first as f64,
+                    level,
+                    n_columns,
+                    n_across,
+                    layout,
+                    grid,
+                }
+            })
+            .collect();
+        Self {
+            apex_offset_um,
+            extent_px: columns.len() as f64 + u0_px,
+            u0_px,
+            n_columns: columns.len(),
+            stretches,
+            stretch_of_column,
+            envelope,
+            block_sigma_px,
         }
     }
 
-    /// The pixels `k` in `0..n` of a grid line that fall inside the grid's interpolation range.
-    fn inside(&self, line: &GridLine, n: usize) -> std::ops::Range<usize> {
-        let (rows, stride) = self.grid_shape();
-        let within = |k: usize| {
-            let (s, f) = (
-                line.slow + k as f64 * line.d_slow,
-                line.fast + k as f64 * line.d_fast,
-            );
-            s >= 0.0 && f >= 0.0 && s < (rows - 1) as f64 && f < (stride - 1) as f64
-        };
-        // The set is an interval (the grid is convex); bound it analytically, then settle the
-        // ends exactly against rounding.
-        let mut lo = 0.0f64;
-        let mut hi = n as f64;
-        for (start, step, limit) in [
-            (line.slow, line.d_slow, (rows - 1) as f64),
-            (line.fast, line.d_fast, (stride - 1) as f64),
-        ] {
-            if step == 0.0 {
-                if !(start >= 0.0 && start < limit) {
-                    return 0..0;
-                }
-                continue;
-            }
-            let (a, b) = ((0.0 - start) / step, (limit - start) / step);
-            lo = lo.max(a.min(b));
-            hi = hi.min(a.max(b));
+    /// u range covered, px: first and last column.
+    pub fn u_range_px(&self) -> (f64, f64) {
+        (self.u0_px, self.u0_px + self.n_columns as f64 - 1.0)
+    }
+
+    /// Samples held, over every level.
+    pub fn sample_count(&self) -> usize {
+        self.stretches.iter().map(|s| s.grid.len()).sum()
+    }
+
+    /// Half-width (px) of the widest column.
+    pub fn max_half_width_px(&self) -> f32 {
+        self.envelope.iter().copied().fold(0.0, f32::max)
+    }
+
+    /// Intensity at `u_px` behind the apex and `v_px` across the axis (1 outside the pattern),
+    /// bilinear on the level serving `u_px`.
+    #[inline(always)]
+    pub fn sample(&self, u_px: f64, v_px: f64) -> f32 {
+        let column = u_px - self.u0_px;
+        if !(column >= 0.0 && column < self.n_columns as f64) {
+            return 1.0;
         }
-        if hi <= lo {
-            return 0..0;
+        self.stretches[usize::from(self.stretch_of_column[column as usize])].sample(u_px, v_px)
+    }
+
+    /// How many pixels apart (a power of two, 1 to [`MAX_STEP_PX`]) a row of the image that
+    /// crosses `across_per_px` px of `v` per pixel may sample the pattern around `u_px` and
+    /// interpolate linearly in between: a third of the blur sigma, in the row's units.
+    fn step_near(&self, u_px: f64, across_per_px: f64) -> usize {
+        let block = ((u_px - self.u0_px).max(0.0) as usize / ENVELOPE_BLOCK)
+            .min(self.block_sigma_px.len().saturating_sub(1));
+        let sigma = f64::from(self.block_sigma_px.get(block).copied().unwrap_or(0.0));
+        let reach = STEP_PER_SIGMA * sigma / (across_per_px.abs() + PATTERN_SLOPE);
+        let mut step = 1usize;
+        while 2 * step <= MAX_STEP_PX && (2 * step) as f64 <= reach {
+            step *= 2;
         }
-        let mut first = (lo.ceil().max(0.0) as usize).min(n);
-        let mut end = ((hi.floor() + 1.0).max(0.0) as usize).min(n);
-        while first > 0 && within(first - 1) {
-            first -= 1;
-        }
-        while first < end && !within(first) {
-            first += 1;
-        }
-        while end > first && !within(end - 1) {
-            end -= 1;
-        }
-        while end < n && within(end) {
-            end += 1;
-        }
-        first..end
+        step
+    }
+
+    /// [`GlassPlane::step_near`] for blocks of [`ENVELOPE_BLOCK`] px from `u_from_px`, `blocks`
+    /// of them (a row's steps looked up, not recomputed, per sample).
+    fn steps_from(&self, u_from_px: f64, blocks: usize, across_per_px: f64) -> Vec<u8> {
+        (0..blocks)
+            .map(|b| {
+                let u = u_from_px + (b * ENVELOPE_BLOCK) as f64;
+                let end = u + (ENVELOPE_BLOCK - 1) as f64;
+                self.step_near(u, across_per_px)
+                    .min(self.step_near(end, across_per_px)) as u8
+            })
+            .collect()
     }
 
     /// Half-width (px) of the drawn pattern around `u_px` (the widest column of its block).
@@ -823,10 +892,11 @@ pub struct GlassRenderer {
     tip_tables: HashMap<(usize, usize), Arc<SpectralTable>>,
     /// Most recently used last.
     planes: Vec<Arc<GlassPlane>>,
+    /// Planes reach this far behind the apex (the image's diagonal), or a power of two times it.
+    reach_px: f64,
     spans: Vec<RowSpan>,
     work: Vec<Complex32>,
     filter_u: Vec<Complex32>,
-    row_values: Vec<f32>,
 }
 
 /// The quantised offsets bracketing `offset_um` (in steps of [`FOCUS_STEP_UM`]) and the weight
@@ -843,11 +913,13 @@ const SINGLE_PLANE_WEIGHT: f32 = 1e-3;
 impl GlassRenderer {
     /// A renderer for the glass pipette of a validated `config`.
     pub fn new(config: &SimConfig) -> Self {
-        Self::from_optics(GlassOptics::new(config))
+        let diagonal = f64::from(config.camera.width_px).hypot(f64::from(config.camera.height_px));
+        Self::from_optics(GlassOptics::new(config), diagonal.ceil())
     }
 
-    /// A renderer for given constants.
-    pub fn from_optics(optics: GlassOptics) -> Self {
+    /// A renderer for given constants, its planes reaching `reach_px` behind the apex (or a power
+    /// of two times that when the image reaches further).
+    pub fn from_optics(optics: GlassOptics, reach_px: f64) -> Self {
         let (ax, ay) = optics.axis;
         Self {
             optics,
@@ -863,10 +935,10 @@ impl GlassRenderer {
             tip_spectra: HashMap::new(),
             tip_tables: HashMap::new(),
             planes: Vec::new(),
+            reach_px: reach_px.max(1.0),
             spans: Vec::new(),
             work: Vec::new(),
             filter_u: Vec::new(),
-            row_values: Vec::new(),
         }
     }
 
@@ -891,17 +963,22 @@ impl GlassRenderer {
     }
 
     /// The plane of an apex `step · FOCUS_STEP_UM` above focus covering at least `u_max_px`
-    /// behind the apex, from the cache or computed.
+    /// behind the apex, from the cache or computed. Planes reach `reach_px · 2^k` px behind the
+    /// apex for the smallest such `k`: a plane is a function of `(step, k)` alone, whatever was
+    /// drawn before, so a restored simulator draws the same bytes.
     pub fn plane(&mut self, step: i64, u_max_px: f64) -> Arc<GlassPlane> {
-        let offset = step as f64 * FOCUS_STEP_UM;
-        if let Some(i) = self.planes.iter().position(|p| p.apex_offset_um == offset) {
-            let plane = self.planes.remove(i);
-            if plane.u_range_px().1 >= u_max_px {
-                self.planes.push(plane.clone());
-                return plane;
-            }
+        let mut extent = self.reach_px;
+        while extent < u_max_px {
+            extent *= 2.0;
         }
-        let plane = Arc::new(self.compute_plane(offset, u_max_px));
+        let offset = step as f64 * FOCUS_STEP_UM;
+        let key = |p: &GlassPlane| p.apex_offset_um == offset && p.extent_px == extent;
+        if let Some(i) = self.planes.iter().position(|p| key(p)) {
+            let plane = self.planes.remove(i);
+            self.planes.push(plane.clone());
+            return plane;
+        }
+        let plane = Arc::new(self.compute_plane(offset, extent));
         if self.planes.len() >= PLANE_CACHE_CAPACITY {
             self.planes.remove(0);
         }
@@ -971,6 +1048,15 @@ impl GlassRenderer {
             }
             u = u_end;
         }
+        // The sampling step along a row, per block of the axis, for this frame's rows (their
+        // slope across the axis is the same for all).
+        let blocks = ((u_hi - u_lo) as usize / ENVELOPE_BLOCK) + 2;
+        let steps: Vec<u8> = planes
+            .iter()
+            .map(|(plane, _)| plane.steps_from(u_lo, blocks, nx))
+            .fold(vec![MAX_STEP_PX as u8; blocks], |acc, s| {
+                acc.iter().zip(&s).map(|(a, b)| *a.min(b)).collect()
+            });
         let ys = rects.iter().flat_map(|r| r.iter().map(|p| p.1));
         let y_lo = ys.clone().fold(f64::MAX, f64::min).floor().max(0.0);
         let y_hi = ys.fold(f64::MIN, f64::max).ceil().min(height as f64 - 1.0);
@@ -998,41 +1084,51 @@ impl GlassRenderer {
             let (dx, dy) = (x0 as f64 - px, yc - py);
             let (u0, v0) = (dx * ax + dy * ay, dx * nx + dy * ny);
             let n = x1 - x0;
-            // Each plane's contribution is `weight · I` inside its grid and `weight` outside.
-            let mut values = std::mem::take(&mut self.row_values);
-            values.clear();
-            values.resize(n, 0.0);
-            for (plane, weight) in &planes {
-                let line = plane.grid_line(u0, v0, ax, nx);
-                let inside = plane.inside(&line, n);
-                let (_, stride) = plane.grid_shape();
-                let (before, rest) = values.split_at_mut(inside.start);
-                let after = &mut rest[inside.len()..];
-                for value in before.iter_mut().chain(after.iter_mut()) {
-                    *value += weight;
+            // The blend of the planes at pixel k of the row.
+            let at = |k: usize| -> f32 {
+                let (u, v) = (u0 + k as f64 * ax, v0 + k as f64 * nx);
+                planes
+                    .iter()
+                    .map(|(plane, weight)| weight * plane.sample(u, v))
+                    .sum()
+            };
+            // Sampled every `step` pixels where the pattern is smooth on that scale, linear in
+            // between (see `GlassPlane::step_near`).
+            let (mut k, mut value_k) = (0usize, at(0));
+            while k + 1 < n {
+                let u = u0 + k as f64 * ax;
+                let block = ((u - u_lo).max(0.0) as usize / ENVELOPE_BLOCK).min(steps.len() - 1);
+                let step = usize::from(steps[block]).min(n - 1 - k);
+                let value_next = at(k + step);
+                let slope = (value_next - value_k) / step as f32;
+                let run = &mut row[k * channels..(k + step) * channels];
+                if channels == 1 {
+                    for (j, s) in run.iter_mut().enumerate() {
+                        *s *= value_k + slope * j as f32;
+                    }
+                } else {
+                    for (j, pixel) in run.chunks_exact_mut(channels).enumerate() {
+                        let t = value_k + slope * j as f32;
+                        pixel.iter_mut().for_each(|s| *s *= t);
+                    }
                 }
-                // Grid coordinates relative to the first pixel inside, in f32 (exact to 1e-4 px
-                // over a row).
-                let (s0, f0) = (
-                    line.slow + inside.start as f64 * line.d_slow,
-                    line.fast + inside.start as f64 * line.d_fast,
-                );
-                let (ds, df) = (line.d_slow as f32, line.d_fast as f32);
-                for (k, value) in values[inside.clone()].iter_mut().enumerate() {
-                    let k = k as f32;
-                    let i = plane.bilinear(s0 as f32 + k * ds, f0 as f32 + k * df, stride);
-                    *value += weight * i;
-                }
+                (k, value_k) = (k + step, value_next);
             }
-            for (pixel, &t) in row.chunks_exact_mut(channels).zip(&values) {
-                pixel.iter_mut().for_each(|s| *s *= t);
-            }
-            self.row_values = values;
+            row[(n - 1) * channels..].iter_mut().for_each(|s| *s *= value_k);
         }
     }
 
     /// Computes the plane of an apex `offset_um` above focus, out to `u_max_px` behind it.
-    fn compute_plane(&mut self, offset_um: f64, u_max_px: f64) -> GlassPlane {
+    fn compute_plane(&mut self, offset_um: f64, extent_px: f64) -> GlassPlane {
+        let (u0_px, columns, sigma_px) = self.compute_columns(offset_um, extent_px);
+        let mut plane = GlassPlane::from_columns(offset_um, u0_px, &columns, &sigma_px, self.layout);
+        plane.extent_px = extent_px;
+        plane
+    }
+
+    /// The columns of a plane one pixel apart from the first (returned), each a profile across
+    /// the axis, and the blur sigma (px) of each.
+    fn compute_columns(&mut self, offset_um: f64, u_max_px: f64) -> (f64, Vec<Vec<f32>>, Vec<f64>) {
         let o = self.optics;
         let upp = o.um_per_px;
         let delta_tip = o.defocus_um(offset_um, 0.0);
@@ -1041,12 +1137,15 @@ impl GlassRenderer {
         // Ahead of the apex the pattern reaches the tip's own spread.
         let front_px = ((o.spread_um(delta_tip) + GUARD_UM) / upp).ceil();
         let u0_px = -front_px;
-        let u_end_px = u_max_px.max(tip_end_um / upp + 2.0).ceil();
+        // Past the extent by the coarsest level's step twice, so the last grid column of every
+        // stretch serving up to the extent is a real one.
+        let u_end_px = u_max_px.max(tip_end_um / upp + 2.0).ceil() + (2usize << (LEVELS - 1)) as f64;
         let n_columns = (u_end_px - u0_px) as usize + 2;
         // Without a 2-D tip (far from focus) the 1-D shank would end abruptly at the apex:
         // soften it over the blur the tip's own spread gives.
         let fade_sigma_px = 0.5 * o.spread_um(delta_tip) / upp;
         let mut columns = Vec::with_capacity(n_columns);
+        let mut sigma_px = Vec::with_capacity(n_columns);
         // The 1-D profiles of the sparse columns bracketing the current one.
         let mut sparse: Option<(usize, Vec<f32>, Vec<f32>)> = None;
         for c in 0..n_columns {
@@ -1103,8 +1202,15 @@ impl GlassRenderer {
                 }
             }
             columns.push(trim(samples));
+            // The finest detail: the condenser's blur with the pixel's box; in the 2-D zone and
+            // ahead of the apex none is assumed (the tip's rings are as sharp as the optics).
+            sigma_px.push(if w2 > 0.0 || u_px < 0.0 {
+                0.0
+            } else {
+                o.blur_sigma_um(o.defocus_um(offset_um, u_um)) / upp
+            });
         }
-        GlassPlane::from_columns(offset_um, u0_px, &columns, self.layout)
+        (u0_px, columns, sigma_px)
     }
 
     /// Intensity across the shank at sparse column `k` for an apex `offset_um` above focus:
@@ -1418,6 +1524,75 @@ impl GlassRenderer {
     }
 }
 
+/// The image of a small absorbing, phase-delaying disc (a dust mote) `delta_um` out of focus:
+/// `n × n` px (returned), centred on pixel `(n/2, n/2)`, background 1; the same optics as the
+/// pipette (thin element, angular spectrum, pupil, condenser blur, pixel box).
+pub(crate) fn defocused_mote(
+    optics: &GlassOptics,
+    diameter_um: f64,
+    density: f64,
+    delta_um: f64,
+) -> (Vec<f32>, usize) {
+    let upp = optics.um_per_px;
+    let n = fft_len(
+        2.0 * (optics.spread_um(delta_um) + diameter_um + GUARD_UM) / upp,
+        32,
+        2048,
+    );
+    // The disc, area-sampled on 4×4 sub-samples per pixel: amplitude 10^(−density/2) (optical
+    // density is of intensity) and a delay of `density` rad.
+    let inside = Complex32::from_polar(10f32.powf(-0.5 * density as f32), density as f32);
+    let one = Complex32::new(1.0, 0.0);
+    let radius2 = (0.5 * diameter_um / upp).powi(2);
+    let centre = (n / 2) as f64;
+    const SUB: usize = 4;
+    let mut field: Vec<Complex32> = (0..n * n)
+        .map(|idx| {
+            let (x, y) = ((idx % n) as f64 - centre, (idx / n) as f64 - centre);
+            if x * x + y * y > radius2 + 2.0 * radius2.sqrt() + 2.0 {
+                return one;
+            }
+            let covered = (0..SUB * SUB)
+                .filter(|q| {
+                    let (sx, sy) = (
+                        x + ((q % SUB) as f64 + 0.5) / SUB as f64 - 0.5,
+                        y + ((q / SUB) as f64 + 0.5) / SUB as f64 - 0.5,
+                    );
+                    sx * sx + sy * sy <= radius2
+                })
+                .count() as f32
+                / (SUB * SUB) as f32;
+            one + (inside - one) * covered
+        })
+        .collect();
+    let mut plans = FftPlans::default();
+    plans.grid(&mut field, n, n, true);
+    let scale = 1.0 / (n * n) as f32;
+    let tau = std::f64::consts::TAU;
+    for (idx, c) in field.iter_mut().enumerate() {
+        let (fu, fv) = (frequency(idx % n, n, upp), frequency(idx / n, n, upp));
+        let (kz, pupil) = optics.axial_frequency_and_pupil(fu * fu + fv * fv);
+        *c *= Complex32::from_polar(scale * pupil, (tau * delta_um) as f32 * kz);
+    }
+    plans.grid(&mut field, n, n, false);
+    for c in field.iter_mut() {
+        *c = Complex32::new(c.norm_sqr(), 0.0);
+    }
+    plans.grid(&mut field, n, n, true);
+    let sigma = optics.blur_sigma_um(delta_um);
+    let boxes = box_filter(n, upp, upp);
+    let (mut fu, mut fv) = (Vec::new(), Vec::new());
+    intensity_filter(n, upp, sigma, 0.0, scale, &boxes, &mut fu);
+    intensity_filter(n, upp, sigma, 0.0, 1.0, &boxes, &mut fv);
+    for (row, gv) in field.chunks_exact_mut(n).zip(&fv) {
+        for (c, gu) in row.iter_mut().zip(&fu) {
+            *c *= gu * gv;
+        }
+    }
+    plans.grid(&mut field, n, n, false);
+    (field.iter().map(|c| c.re).collect(), n)
+}
+
 /// A profile centred on the axis cut to where it deviates from the background by more than
 /// [`DEVIATION_FLOOR`] (symmetrically; empty if nowhere).
 fn trim(samples: Vec<f32>) -> Vec<f32> {
@@ -1583,27 +1758,25 @@ mod tests {
     }
 
     #[test]
-    fn grid_lines_visit_exactly_the_pixels_inside() {
+    fn coarse_levels_follow_the_finest_samples_where_the_pattern_is_smooth() {
         let mut r = renderer();
-        let plane = r.plane(3, 300.0);
-        let (rows, stride) = plane.grid_shape();
-        for (u0, v0, du, dv) in [
-            (-50.0, -30.0, 0.998, 0.061),
-            (-30.5, 40.25, 0.998, -0.061),
-            (10.0, -200.0, 0.1, 1.0),
-            (-100.0, 0.0, 1.0, 0.0),
-        ] {
-            let line = plane.grid_line(u0, v0, du, dv);
-            let n = 800;
-            let inside = plane.inside(&line, n);
-            for k in 0..n {
-                let (s, f) = (
-                    line.slow + k as f64 * line.d_slow,
-                    line.fast + k as f64 * line.d_fast,
-                );
-                let expected = s >= 0.0 && f >= 0.0 && s < (rows - 1) as f64 && f < (stride - 1) as f64;
-                assert_eq!(inside.contains(&k), expected, "({u0}, {v0}) pixel {k}");
+        for offset in [-6.0, 0.0, 5.0] {
+            let (u0, columns, sigma) = r.compute_columns(offset, 700.0);
+            let fine = GlassPlane::from_columns(offset, u0, &columns, &vec![0.0; sigma.len()], r.layout);
+            let mixed = GlassPlane::from_columns(offset, u0, &columns, &sigma, r.layout);
+            assert!(
+                mixed.stretches.iter().any(|s| s.level > 0),
+                "offset {offset}: no coarse level"
+            );
+            assert!(mixed.sample_count() < fine.sample_count() / 2);
+            let mut worst = 0.0f32;
+            for k in 0..20_000 {
+                // A deterministic scatter over the plane.
+                let u = u0 + (k as f64 * 0.618_034 % 1.0) * (columns.len() - 2) as f64;
+                let v = ((k as f64 * 0.414_214 % 1.0) - 0.5) * 600.0;
+                worst = worst.max((fine.sample(u, v) - mixed.sample(u, v)).abs());
             }
+            assert!(worst < 0.03, "offset {offset}: {worst}");
         }
     }
 
@@ -1614,6 +1787,9 @@ mod tests {
         let _ = b.plane(-30, 500.0);
         let _ = b.plane(11, 200.0);
         let (pa, pb) = (a.plane(4, 300.0), b.plane(4, 300.0));
-        assert_eq!(pa.grid, pb.grid);
+        for k in 0..5000 {
+            let (u, v) = (k as f64 * 0.07 - 20.0, (k % 97) as f64 - 48.0);
+            assert_eq!(pa.sample(u, v).to_bits(), pb.sample(u, v).to_bits());
+        }
     }
 }

@@ -57,6 +57,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod background;
 pub mod bayer;
 pub mod config;
 pub mod cutting;

@@ -34,6 +34,7 @@ const STREAM_SPECIMEN: u64 = 1;
 const STREAM_MOUNTING: u64 = 2;
 const STREAM_MECHANICS: u64 = 3;
 const STREAM_NOISE: u64 = 4;
+const STREAM_BACKGROUND: u64 = 5;
 /// Re-blur the specimen when the needed sigma changes by more than this (px).
 const REBLUR_TOLERANCE_PX: f64 = 0.02;
 /// Add a groove stroke once the tip has moved this far (px) since the last one.
@@ -193,12 +194,19 @@ impl World {
         let (cx, cy) = ((width as f32 - 1.0) / 2.0, (height as f32 - 1.0) / 2.0);
         let corner2 = cx * cx + cy * cy;
         let vignetting = c.vignetting as f32;
-        let illumination = (0..width * height)
+        let mut illumination: Vec<f32> = (0..width * height)
             .map(|i| {
                 let (x, y) = ((i % width) as f32 - cx, (i / width) as f32 - cy);
                 centre_electrons * (1.0 - vignetting * (x * x + y * y) / corner2)
             })
             .collect();
+        // The optics' fixed pattern (uneven light, out-of-focus dust) stays put in the image.
+        let mut background_rng = SimRng::new(seed, STREAM_BACKGROUND);
+        if let Some(pattern) = crate::background::fixed_pattern(&config, width, height, &mut background_rng) {
+            for (light, p) in illumination.iter_mut().zip(pattern) {
+                *light *= p;
+            }
+        }
 
         let mut mount_rng = SimRng::new(seed, STREAM_MOUNTING);
         let linear = draw_mounting(&config, &mut mount_rng);

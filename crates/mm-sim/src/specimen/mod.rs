@@ -6,7 +6,7 @@
 
 pub mod clutter;
 mod labels;
-mod noise;
+pub(crate) mod noise;
 mod outline;
 #[cfg(test)]
 mod preview;
