@@ -23,7 +23,8 @@ pub enum Scene {
     Dfts,
     /// 5× view with heavy blur and debris (DFTS paper's adverse condition).
     Clutter,
-    /// 40× bath with a transparent glass pipette, lowest contrast at focus (holypipette data).
+    /// 40× bath with a glass patch pipette rendered as a phase object, its optics and shape
+    /// fitted to a real focus stack (holypipette; `docs/pipette.md`).
     Pipette,
 }
 
@@ -154,7 +155,7 @@ pub struct ManipulatorConfig {
 pub enum NeedleKind {
     /// An opaque steel or tungsten microneedle: a dark silhouette.
     Steel,
-    /// A transparent glass pipette: a phase object, faint at focus, haloed when defocused.
+    /// A transparent glass pipette: a phase object, rendered by wave optics ([`crate::glass`]).
     Glass,
 }
 
@@ -789,20 +790,20 @@ impl SimConfig {
                 // The holypipette frames are evenly lit (corners within 2 grey levels of the
                 // centre) with the bath at 162 of 255.
                 c.camera.vignetting = 0.0;
-                c.camera.illumination_electrons_per_ms = 1850.0;
+                c.camera.illumination_electrons_per_ms = 1264.0;
                 c.optics.focal_plane_z_um = 50.0;
                 c.optics.upright = true;
-                c.optics.numerical_aperture = 0.56;
-                c.optics.condenser_na = 0.088;
-                c.optics.illumination_tilt_deg = [0.0, 0.66];
+                c.optics.numerical_aperture = 0.655;
+                c.optics.condenser_na = 0.073;
+                c.optics.illumination_tilt_deg = [0.0, 0.94];
                 c.needle.kind = NeedleKind::Glass;
-                c.needle.tip_radius_um = 0.64;
-                c.needle.taper_half_angle_deg = 5.85;
+                c.needle.tip_radius_um = 0.726;
+                c.needle.taper_half_angle_deg = 5.61;
                 c.needle.taper_curvature_per_um = 0.0;
-                c.needle.glass_inner_fraction = 0.632;
-                c.needle.glass_refractive_index = 1.455;
-                c.needle.elevation_deg = 33.2;
-                c.needle.azimuth_deg = -3.5;
+                c.needle.glass_inner_fraction = 0.649;
+                c.needle.glass_refractive_index = 1.454;
+                c.needle.elevation_deg = 35.0;
+                c.needle.azimuth_deg = -2.55;
                 // The holypipette background: blotches (1.5 % standard deviation) 2–5 µm across
                 // and a few faint rings 3–4 µm wide, the out-of-focus images of dust (about five
                 // a frame).
