@@ -57,10 +57,13 @@
 //! offset and resamples them bilinearly at the apex's sub-pixel position. A plane holds its
 //! pattern at the resolution it needs: one pixel along the axis and half a pixel across it near
 //! the tip, coarser levels up the shank where the condenser has blurred the fringes (a stretch of
-//! level `L` samples 2^L times coarser), so what a frame reads stays in cache; and a row of the
-//! image samples the pattern only every few pixels where it is smooth on that scale, linearly in
-//! between. The object spectra of the columns do not depend on focus and are kept too. A new plane
-//! costs tens of milliseconds; a frame from cached planes costs the resampling
+//! level `L` samples 2^L times coarser), so what a frame reads stays in cache. When the axis is
+//! nearer the image's x than its y, the grid is stored sheared, across the axis in
+//! `w = v − shear·u` with `w` constant along an image row, so a row reads the grid in memory
+//! order. A row of the image samples the pattern only every few pixels where it is smooth on
+//! that scale, linearly in between. The object spectra of the columns do not depend on focus and
+//! are kept too. A new plane costs tens to a hundred milliseconds; a frame from cached planes
+//! costs the resampling
 //! (`benches/bench_render.rs`, `docs/pipette.md`).
 //!
 //! # Ground truth
@@ -571,8 +574,12 @@ enum Layout {
 /// is within about 1 % of it). Far up the shank, far from focus, the coarse levels hold a
 /// pattern of thousands of pixels in a grid that stays in cache.
 const LEVELS: usize = 4;
-/// The sampling step is at most this fraction of the local blur sigma.
+/// The grid spacing is at most this fraction of the local blur sigma.
 const STEP_PER_SIGMA: f64 = 1.0 / 3.0;
+/// A row of the image samples the grids at most this fraction of the local blur sigma apart
+/// (linear in between: within about 3 % of a blurred feature's height, a grey level or two),
+/// coarser than the grids themselves because the rows' cost is paid every frame.
+const ROW_STEP_PER_SIGMA: f64 = 0.5;
 /// A stretch of one level is at least this long (px): shorter ones join the finer neighbour.
 const MIN_STRETCH_PX: usize = 32;
 
@@ -585,6 +592,8 @@ struct Stretch {
     n_columns: usize,
     n_across: usize,
     layout: Layout,
+    /// The across coordinate stored is `v − shear·u` (see [`GlassRenderer::shear`]).
+    shear: f64,
     grid: Vec<f32>,
 }
 
@@ -611,7 +620,7 @@ impl Stretch {
     #[inline(always)]
     fn sample(&self, u_px: f64, v_px: f64) -> f32 {
         let column = ((u_px - self.u0_px) * self.columns_per_px()) as f32;
-        let across = (v_px * self.samples_per_px()) as f32 + (self.n_across / 2) as f32;
+        let across = ((v_px - self.shear * u_px) * self.samples_per_px()) as f32 + (self.n_across / 2) as f32;
         let (slow, fast) = match self.layout {
             Layout::AlongAxis => (across, column),
             Layout::AcrossAxis => (column, across),
@@ -682,6 +691,7 @@ impl GlassPlane {
         columns: &[Vec<f32>],
         sigma_px: &[f64],
         layout: Layout,
+        shear: f64,
     ) -> Self {
         let half = |c: &Vec<f32>| c.len() / 2;
         let envelope = columns
@@ -751,6 +761,7 @@ impl GlassPlane {
                     n_columns,
                     n_across,
                     layout,
+                    shear,
                     grid,
                 }
             })
@@ -795,12 +806,12 @@ impl GlassPlane {
 
     /// How many pixels apart (a power of two, 1 to [`MAX_STEP_PX`]) a row of the image that
     /// crosses `across_per_px` px of `v` per pixel may sample the pattern around `u_px` and
-    /// interpolate linearly in between: a third of the blur sigma, in the row's units.
+    /// interpolate linearly in between: half the blur sigma, in the row's units.
     fn step_near(&self, u_px: f64, across_per_px: f64) -> usize {
         let block = ((u_px - self.u0_px).max(0.0) as usize / ENVELOPE_BLOCK)
             .min(self.block_sigma_px.len().saturating_sub(1));
         let sigma = f64::from(self.block_sigma_px.get(block).copied().unwrap_or(0.0));
-        let reach = STEP_PER_SIGMA * sigma / (across_per_px.abs() + PATTERN_SLOPE);
+        let reach = ROW_STEP_PER_SIGMA * sigma / (across_per_px.abs() + PATTERN_SLOPE);
         let mut step = 1usize;
         while 2 * step <= MAX_STEP_PX && (2 * step) as f64 <= reach {
             step *= 2;
@@ -879,6 +890,10 @@ const TIP_SPECTRA_CAPACITY: usize = 16;
 pub struct GlassRenderer {
     optics: GlassOptics,
     layout: Layout,
+    /// For [`Layout::AlongAxis`], px of `v` per px of `u` along a row of the image: planes are
+    /// stored in `w = v − shear·u`, constant along an image row, so a row reads its grid in
+    /// order (0 for [`Layout::AcrossAxis`]).
+    shear: f64,
     plans: FftPlans,
     /// Object spectra of the sparse 1-D columns, by (column index, FFT length, coarse grid).
     column_spectra: HashMap<(usize, usize, bool), Arc<Vec<Complex32>>>,
@@ -921,13 +936,16 @@ impl GlassRenderer {
     /// of two times that when the image reaches further).
     pub fn from_optics(optics: GlassOptics, reach_px: f64) -> Self {
         let (ax, ay) = optics.axis;
+        let along = ax.abs() >= ay.abs();
         Self {
             optics,
-            layout: if ax.abs() >= ay.abs() {
+            layout: if along {
                 Layout::AlongAxis
             } else {
                 Layout::AcrossAxis
             },
+            // An image row steps (ax, −ay) in (u, v).
+            shear: if along { -ay / ax } else { 0.0 },
             plans: FftPlans::default(),
             column_spectra: HashMap::new(),
             column_spectra_samples: 0,
@@ -1121,7 +1139,8 @@ impl GlassRenderer {
     /// Computes the plane of an apex `offset_um` above focus, out to `u_max_px` behind it.
     fn compute_plane(&mut self, offset_um: f64, extent_px: f64) -> GlassPlane {
         let (u0_px, columns, sigma_px) = self.compute_columns(offset_um, extent_px);
-        let mut plane = GlassPlane::from_columns(offset_um, u0_px, &columns, &sigma_px, self.layout);
+        let mut plane =
+            GlassPlane::from_columns(offset_um, u0_px, &columns, &sigma_px, self.layout, self.shear);
         plane.extent_px = extent_px;
         plane
     }
@@ -1223,7 +1242,9 @@ impl GlassRenderer {
         let outer = o.outer_radius_um(u_um / o.elevation_cos);
         let sigma = o.blur_sigma_um(delta);
         let fine_um = V_STEP_PX * upp;
-        let width_um = 2.0 * (outer + o.spread_um(delta) + GUARD_UM);
+        let u_px = sparse_column_u_px(k);
+        let shear_um = self.shear * u_px * upp;
+        let width_um = 2.0 * (outer + o.spread_um(delta) + GUARD_UM + shear_um.abs());
         // Once the condenser has blurred away what a pixel would resolve, the field is computed
         // on a one-pixel grid and the intensity brought back to half a pixel exactly, by
         // zero-padding its spectrum.
@@ -1259,7 +1280,8 @@ impl GlassRenderer {
         let (ax, ay) = o.axis;
         let (shift_x, shift_y) = o.tilt_shift_um(delta);
         // Only the tilt across the shank moves a pattern that is uniform along it.
-        let shift_v = -shift_x * ay + shift_y * ax;
+        // The sheared coordinate w = v − shear·u moves the pattern by −shear·u in it.
+        let shift_v = -shift_x * ay + shift_y * ax - shear_um;
         // Zero-padding keeps the 1/n of the inverse transform of the unpadded length.
         let mut filter = std::mem::take(&mut self.filter_u);
         intensity_filter(
@@ -1359,8 +1381,9 @@ impl GlassRenderer {
         let clear = block(spread_b / upp);
         let nu = fft_len((front + glass + fade + clear) as f64, 64, usize::MAX);
         let outer_end = o.outer_radius_um((glass + fade) as f64 * upp / o.elevation_cos);
+        let shear_um = self.shear.abs() * nu as f64 * upp;
         let nv = fft_len(
-            2.0 * block((outer_end + spread_b) / fine_um) as f64,
+            2.0 * block((outer_end + spread_b + shear_um) / fine_um) as f64,
             128,
             usize::MAX,
         );
@@ -1450,7 +1473,38 @@ impl GlassRenderer {
                 *c *= gu * gv;
             }
         }
-        self.plans.grid(&mut intensity, nu, nv, false);
+        // Back to space along u, then, column by column, along v with the shear's shift (the
+        // sheared coordinate w = v − shear·u, exactly, by the Fourier shift theorem).
+        self.plans.rows(&mut intensity, nu, false);
+        let mut t = std::mem::take(&mut self.plans.transposed);
+        t.resize(nu * nv, Complex32::new(0.0, 0.0));
+        transpose(&intensity, &mut t, nu, nv);
+        if self.shear != 0.0 {
+            for (i, column) in t.chunks_exact_mut(nv).enumerate() {
+                // w = v − shear·u: the column's pattern moves by −shear·u, a phase ramp
+                // e^{+i2π f shear u} over its bins (positive frequencies up to Nyquist, then the
+                // negative ones), built by recurrence. Only the real part is kept afterwards.
+                let shift_um = self.shear * (u0_px + i as i64) as f64 * upp;
+                let turn = Complex32::from_polar(
+                    1.0,
+                    (std::f64::consts::TAU * shift_um / (nv as f64 * fine_um)) as f32,
+                );
+                let (positive, negative) = column.split_at_mut(nv / 2 + 1);
+                let mut phase = Complex32::new(1.0, 0.0);
+                for c in positive.iter_mut() {
+                    *c *= phase;
+                    phase *= turn;
+                }
+                let mut phase = turn.conj();
+                for c in negative.iter_mut().rev() {
+                    *c *= phase;
+                    phase *= turn.conj();
+                }
+            }
+        }
+        self.plans.rows(&mut t, nv, false);
+        transpose(&t, &mut intensity, nv, nu);
+        self.plans.transposed = t;
         Some(TipPatch {
             data: intensity.iter().map(|c| c.re).collect(),
             nu,
@@ -1762,8 +1816,9 @@ mod tests {
         let mut r = renderer();
         for offset in [-6.0, 0.0, 5.0] {
             let (u0, columns, sigma) = r.compute_columns(offset, 700.0);
-            let fine = GlassPlane::from_columns(offset, u0, &columns, &vec![0.0; sigma.len()], r.layout);
-            let mixed = GlassPlane::from_columns(offset, u0, &columns, &sigma, r.layout);
+            let zeros = vec![0.0; sigma.len()];
+            let fine = GlassPlane::from_columns(offset, u0, &columns, &zeros, r.layout, r.shear);
+            let mixed = GlassPlane::from_columns(offset, u0, &columns, &sigma, r.layout, r.shear);
             assert!(
                 mixed.stretches.iter().any(|s| s.level > 0),
                 "offset {offset}: no coarse level"
@@ -1777,6 +1832,38 @@ mod tests {
                 worst = worst.max((fine.sample(u, v) - mixed.sample(u, v)).abs());
             }
             assert!(worst < 0.03, "offset {offset}: {worst}");
+        }
+    }
+
+    #[test]
+    fn the_sheared_layout_draws_the_same_pattern() {
+        let mut c = SimConfig::for_scene(Scene::Pipette);
+        c.needle.azimuth_deg = -20.0;
+        let mut sheared = GlassRenderer::new(&c);
+        assert!(sheared.shear.abs() > 0.3);
+        let mut plain = GlassRenderer::new(&c);
+        plain.shear = 0.0;
+        for step in [-15, 0, 10] {
+            let (a, b) = (sheared.plane(step, 600.0), plain.plane(step, 600.0));
+            let mut differences: Vec<f32> = (0..20_000)
+                .map(|k| {
+                    let u = (k as f64 * 0.618_034 % 1.0) * 600.0 - 20.0;
+                    let v = ((k as f64 * 0.414_214 % 1.0) - 0.5) * 300.0;
+                    (a.sample(u, v) - b.sample(u, v)).abs()
+                })
+                .collect();
+            differences.sort_by(f32::total_cmp);
+            // Both are bilinear interpolations of the same samples' pattern on grids half a
+            // pixel fine: they differ by the interpolation's own error, at the finest fringes.
+            let (p99, worst) = (
+                differences[differences.len() * 99 / 100],
+                differences[differences.len() - 1],
+            );
+            eprintln!("step {step}: 99th percentile {p99}, worst {worst}");
+            assert!(
+                p99 < 0.01 && worst < 0.06,
+                "step {step}: 99th percentile {p99}, worst {worst}"
+            );
         }
     }
 
