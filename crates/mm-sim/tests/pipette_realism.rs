@@ -51,11 +51,12 @@ const NOMINAL_PLANE: usize = 8;
 const REAL_FOCUS_OFFSET_UM: f64 = -1.15;
 /// Distances behind the tip of the profiles the bar applies to, µm.
 const DISTANCES_UM: [f64; 3] = [5.0, 10.0, 20.0];
-/// The issue's bar: every plane, every distance. NOT MET: 36 of the 51 correlations reach it
-/// (2026-12-22); [`every_profile_reaches_the_issue_bar`] checks it and fails.
+/// The issue's bar: every plane (nominal −8 to +8 µm), every distance. NOT MET: 37 of the 51
+/// correlations reach it (2026-12-22); [`every_profile_reaches_the_issue_bar`] checks it, lists
+/// the ones below, and fails.
 const ISSUE_MIN_CORRELATION: f64 = 0.9;
-/// What the model reaches, measured 2026-12-22 on seed 3 (mean 0.911, worst 0.721 at plane 6,
-/// 5 µm; 36 of 51 at or above 0.9), as a regression guard with a small margin: the mean, the
+/// What the model reaches, measured 2026-12-22 on seed 3 (mean 0.910, worst 0.737 at plane 6,
+/// 5 µm; 37 of 51 at or above 0.9), as a regression guard with a small margin: the mean, the
 /// worst, and how many reach the issue's bar.
 const MIN_MEAN_CORRELATION: f64 = 0.90;
 const MIN_WORST_CORRELATION: f64 = 0.70;
@@ -595,19 +596,33 @@ fn simulated_pipette_profiles_match_the_real_focus_stack() {
     );
 }
 
-/// The issue's bar as stated (every plane and distance ≥ 0.9). It fails today: near focus at
-/// the profile (planes 2–3 at 10 µm, planes 5–6 at 5 µm, where the glass there is within about
-/// 1 µm of the focal plane) the model's fine structure is off; see `docs/pipette.md`.
+/// The issue's bar as stated: every plane, nominal −8 to +8 µm, and every distance of
+/// [`DISTANCES_UM`] at or above 0.9. It fails today (14 of the 51 below, worst 0.737; the list
+/// is in `docs/pipette.md`): mostly where the glass at the profile is within a micrometre or two
+/// of the focal plane (planes 0–3 and 5 at 10 µm, planes 5–7 and 10–11 at 5 µm), and at 20 µm
+/// in planes 0 (0.886) and 14–16 (0.896–0.900).
 #[test]
-#[ignore = "the issue's bar, not met yet (worst 0.72): docs/pipette.md"]
+#[ignore = "the issue's bar, not met yet: 14 of 51 below 0.9 (docs/pipette.md)"]
 fn every_profile_reaches_the_issue_bar() {
     let Some(t) = profile_table() else { return };
+    let below: Vec<String> = t
+        .table
+        .iter()
+        .enumerate()
+        .flat_map(|(plane, row)| {
+            DISTANCES_UM
+                .iter()
+                .zip(row)
+                .filter(|(_, &r)| r < ISSUE_MIN_CORRELATION)
+                .map(move |(d, r)| format!("plane {plane} at {d} µm: {r:.4}"))
+        })
+        .collect();
     assert!(
-        t.worst.0 >= ISSUE_MIN_CORRELATION,
-        "worst correlation {:.3} at plane {}, {} µm",
-        t.worst.0,
-        t.worst.1,
-        t.worst.2
+        below.is_empty(),
+        "{} of {} below {ISSUE_MIN_CORRELATION}:\n{}",
+        below.len(),
+        PLANES * DISTANCES_UM.len(),
+        below.join("\n")
     );
 }
 
@@ -659,14 +674,12 @@ fn mosaic(rows: &[Vec<image::GrayImage>]) -> image::GrayImage {
     out
 }
 
-/// `MM_REGENERATE=1`: `docs/pipette_sim_vs_real.png` (simulated crops at nominal −4, 0, +4 µm,
-/// top to bottom) and, not committed, `target/pipette_sim_vs_real_with_real.png` (simulated
-/// left, real right) and `target/pipette_sim_vs_real_all_planes.png` (every plane).
+/// `docs/pipette_sim_vs_real.png` (simulated crops at nominal −4, 0, +4 µm, top to bottom) must
+/// be what the simulator draws now. `MM_REGENERATE=1` writes it and, not committed,
+/// `target/pipette_sim_vs_real_with_real.png` (simulated left, real right) and
+/// `target/pipette_sim_vs_real_all_planes.png` (every plane).
 #[test]
 fn regenerate_side_by_side_pictures() {
-    if std::env::var_os("MM_REGENERATE").is_none() {
-        return;
-    }
     let Some(dir) = stack_dir() else { return };
     let s = stacks(&dir);
     let pairs: Vec<(image::GrayImage, image::GrayImage)> = (0..PLANES)
@@ -680,9 +693,17 @@ fn regenerate_side_by_side_pictures() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let sim_only: Vec<Vec<image::GrayImage>> =
         SHOWN_PLANES.iter().map(|&i| vec![pairs[i].0.clone()]).collect();
-    mosaic(&sim_only)
-        .save(root.join("docs/pipette_sim_vs_real.png"))
-        .unwrap();
+    let picture = root.join("docs/pipette_sim_vs_real.png");
+    if std::env::var_os("MM_REGENERATE").is_none() {
+        let committed = image::open(&picture).unwrap().into_luma8();
+        assert!(
+            committed == mosaic(&sim_only),
+            "the simulated crops changed; if intended, regenerate with MM_REGENERATE=1: {}",
+            picture.display()
+        );
+        return;
+    }
+    mosaic(&sim_only).save(&picture).unwrap();
     let both: Vec<Vec<image::GrayImage>> = SHOWN_PLANES
         .iter()
         .map(|&i| vec![pairs[i].0.clone(), pairs[i].1.clone()])
