@@ -2,7 +2,15 @@
 
 use std::path::PathBuf;
 
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use mm_sim::Scene;
+use mm_workflow::calibrate::TrajectoryShape;
+use mm_workflow::deform::DimpleFit;
+use mm_workflow::dfts::{DepthCompensation, FocusStrategy};
+use mm_workflow::dissect::Trial;
+use mm_workflow::focus::Measure;
+use mm_workflow::follow::{DetectorKind, ToolKind};
+use mm_workflow::servo::PathController;
 
 /// Vision-guided robotic micromanipulation under a microscope. With no hardware attached, every
 /// command runs on the built-in simulated rig.
@@ -60,14 +68,68 @@ pub enum Command {
     /// Embryo injection: track the membrane and the dimple angle per frame (Snake), regress
     /// ln α on the displacement (and radius); frames.csv, regression, plots, overlays, report.
     Deform(DeformArgs),
+    /// Run a workflow over many seeds and summarise: `survey dissect --seeds 1-20`.
+    #[command(subcommand)]
+    Survey(SurveyCommand),
+    /// Real rigs: list the devices this PC can reach, probe a rig file's devices read-only,
+    /// jog and check the manipulator, or run a protocol fake to try everything without
+    /// hardware.
+    #[command(subcommand)]
+    Devices(DevicesCommand),
+    /// A live web page to watch, steer and stop the rig from a browser: the live view with
+    /// overlays, calibrate / track / dissect / dfts with their settings, cells picked by
+    /// clicking, paths drawn for DFTS, jogging, and a latched STOP ALL MOTION (software) button
+    /// (Esc, Space, or POST /api/stop). Listens on 127.0.0.1 unless told otherwise; any other
+    /// address needs the token printed at start.
+    Serve(ServeArgs),
+    /// Re-run detection, tracking and the Kalman filter on a run's recording (`--record`) and
+    /// report where the estimates differ from the recorded ones; writes report.json and
+    /// replay.csv.
+    Replay(ReplayArgs),
+}
+
+/// `micromanip serve ...`
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Simulator scene to serve: tissue (40x section: calibrate, track, dissect), dfts or
+    /// clutter (5x: calibrate, track, dfts), pipette (40x glass pipette: calibrate, track).
+    #[arg(long, value_enum, default_value_t = SceneArg::Tissue)]
+    pub sim: SceneArg,
+    /// Simulator seed.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Simulator config (TOML over the scene's defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Address and port to listen on; an address other than loopback needs the token printed
+    /// at start.
+    #[arg(long, default_value = "127.0.0.1:8787")]
+    pub listen: String,
+    /// Folder the runs started from the page write their run folders into (listed on the
+    /// page, their report.html opened from it).
+    #[arg(long, default_value = "out/serve")]
+    pub runs: PathBuf,
+}
+
+/// `micromanip replay ...`
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The run folder (made with --record).
+    pub run: PathBuf,
+    /// Output folder (must not exist, or be empty, unless --overwrite).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replace an existing output folder.
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
 /// `micromanip deform ...`
 #[derive(Debug, Args)]
 pub struct DeformArgs {
     /// Simulator scene: embryo.
-    #[arg(long)]
-    pub sim: Option<String>,
+    #[arg(long, value_enum)]
+    pub sim: Option<EmbryoSceneArg>,
     /// Folder of frames (PNG or TIFF, in name order) instead of the simulator.
     #[arg(long)]
     pub frames: Option<PathBuf>,
@@ -93,11 +155,15 @@ pub struct DeformArgs {
     pub pipette_outer_diameter_um: f64,
     /// The curve fitted to the membrane at each pipette edge for the dimple angle: circle
     /// (over 4–50 px) or the paper's quadratic (over 4–25 px, its best window here).
-    #[arg(long, default_value = "circle")]
-    pub dimple_fit: String,
+    #[arg(long, value_enum, default_value_t = DimpleFitArg::Circle)]
+    pub dimple_fit: DimpleFitArg,
     /// Write an overlay image every this many frames (and the last).
     #[arg(long, default_value_t = 10)]
     pub overlay_every: u32,
+    /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
+    /// large: a lossless PNG per frame).
+    #[arg(long)]
+    pub record: bool,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,
@@ -115,8 +181,12 @@ pub struct DftsArgs {
     #[arg(long)]
     pub path: PathBuf,
     /// Simulator scene: dfts (5x clean dish, the paper's rig) or clutter (5x, debris and blur).
-    #[arg(long, default_value = "dfts")]
-    pub sim: String,
+    #[arg(long, value_enum, default_value_t = SceneArg::Dfts)]
+    pub sim: SceneArg,
+    /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
+    /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
+    #[arg(long, conflicts_with = "sim")]
+    pub rig: Option<PathBuf>,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
@@ -125,8 +195,8 @@ pub struct DftsArgs {
     pub config: Option<PathBuf>,
     /// The servo: pservo (the paper's proportional visual servo on the tracked tip) or mpc
     /// (eq. 14 model-predictive following, as `dissect`).
-    #[arg(long, default_value = "pservo")]
-    pub controller: String,
+    #[arg(long, value_enum, default_value_t = ControllerArg::Pservo)]
+    pub controller: ControllerArg,
     /// Path speed along the segments, µm/s.
     #[arg(long, default_value_t = 25.0, allow_negative_numbers = true)]
     pub speed_um_per_s: f64,
@@ -143,23 +213,28 @@ pub struct DftsArgs {
     /// Self-focus search: bracket (coarse bracket, then a fitted focus curve, tenengrad) or
     /// dfts (the paper's Table I on the histogram variance; it often stops far from focus, 23
     /// of 50 trials in mm-control's self_focus_sim.rs, and the template is then cut blurred).
-    #[arg(long, default_value = "bracket")]
-    pub focus: String,
+    #[arg(long, value_enum, default_value_t = FocusSearchArg::Bracket)]
+    pub focus: FocusSearchArg,
     /// Depth compensation from the template score while moving: step (the paper's rule),
     /// dither, or none.
-    #[arg(long, default_value = "step")]
-    pub depth_compensation: String,
+    #[arg(long, value_enum, default_value_t = DepthArg::Step)]
+    pub depth_compensation: DepthArg,
     /// On an early stop, lift the tool this far, µm.
     #[arg(long, default_value_t = 100.0, allow_negative_numbers = true)]
     pub lift_um: f64,
-    /// Simulator fault injection, to exercise the safety stop: KIND@FRAME latches a
-    /// manipulator fault (timeout, disconnected, limit-switch, other) at that servo frame.
+    /// Simulator fault injection, to exercise the safe exit: KIND@FRAME or KIND@PHASE:FRAME latches a
+    /// manipulator fault (timeout, disconnected, limit-switch, other) at that frame of the
+    /// phase (default phase: servo).
     #[arg(long)]
     pub sim_fault: Option<String>,
-    /// Simulator disturbance, to exercise the lost-tip stop: DZ@FRAME moves the focal plane by
-    /// DZ µm at that servo frame (a bumped focus knob).
+    /// Simulator disturbance, to exercise the lost-tip stop: DZ@FRAME or DZ@PHASE:FRAME moves the focal
+    /// plane by DZ µm at that frame of the phase (a bumped focus knob; default phase: servo).
     #[arg(long, allow_negative_numbers = true)]
     pub sim_defocus_um: Option<String>,
+    /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
+    /// large: a lossless PNG per frame).
+    #[arg(long)]
+    pub record: bool,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,
@@ -172,8 +247,12 @@ pub struct DftsArgs {
 #[derive(Debug, Args)]
 pub struct DissectArgs {
     /// Simulator scene with a section to cut: tissue.
-    #[arg(long)]
-    pub sim: String,
+    #[arg(long, value_enum, required_unless_present = "rig")]
+    pub sim: Option<SceneArg>,
+    /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
+    /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
+    #[arg(long, conflicts_with = "sim")]
+    pub rig: Option<PathBuf>,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
@@ -193,8 +272,8 @@ pub struct DissectArgs {
     pub max_cells: usize,
     /// Follow a figure instead of cells, centred where the tool was calibrated: rectangle or
     /// circle (the dissection paper's accuracy trial, its Fig. 8 g, h).
-    #[arg(long)]
-    pub trial: Option<String>,
+    #[arg(long, value_enum)]
+    pub trial: Option<TrialArg>,
     /// Side of the trial rectangle or diameter of its circle, µm.
     #[arg(long, default_value_t = 50.0, allow_negative_numbers = true)]
     pub trial_size_um: f64,
@@ -206,27 +285,31 @@ pub struct DissectArgs {
     pub horizon: usize,
     /// The path follower: mpc (eq. 14) or pservo (the proportional visual servo, the
     /// baseline to compare with).
-    #[arg(long, default_value = "mpc")]
-    pub controller: String,
+    #[arg(long, value_enum, default_value_t = ControllerArg::Mpc)]
+    pub controller: ControllerArg,
     /// Gain of the proportional servo, 1/s.
     #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     pub gain_per_s: f64,
     /// Clearance kept between the groove and the cell, µm (as `plan`).
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub clearance_um: f64,
-    /// Simulator fault injection, to exercise the safety stop: KIND@FRAME latches a
-    /// manipulator fault (timeout, disconnected, limit-switch, other) at that cutting frame
-    /// (counted over all cuts, from 0).
+    /// Simulator fault injection, to exercise the safe exit: KIND@FRAME or KIND@PHASE:FRAME latches a
+    /// manipulator fault (timeout, disconnected, limit-switch, other) at that frame of the
+    /// phase (counted over all cuts, from 0; default phase: cutting).
     #[arg(long)]
     pub sim_fault: Option<String>,
-    /// Simulator disturbance, to exercise the lost-tip stop: DZ@FRAME moves the focal plane by
-    /// DZ µm at that cutting frame.
+    /// Simulator disturbance, to exercise the lost-tip stop: DZ@FRAME or DZ@PHASE:FRAME moves the focal
+    /// plane by DZ µm at that frame of the phase (default phase: cutting).
     #[arg(long, allow_negative_numbers = true)]
     pub sim_defocus_um: Option<String>,
     /// Cutting depth: the tip this far below the section's top, µm (default 1.5: the slot
     /// the tilted needle ploughs behind its apex grows with depth and damages the cell).
     #[arg(long, allow_negative_numbers = true)]
     pub depth_um: Option<f64>,
+    /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
+    /// large: a lossless PNG per frame).
+    #[arg(long)]
+    pub record: bool,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,
@@ -243,8 +326,12 @@ pub struct TrackArgs {
     #[arg(long, conflicts_with = "sim")]
     pub frames: Option<PathBuf>,
     /// Track on the simulator instead: tissue, dfts, clutter or pipette.
-    #[arg(long)]
-    pub sim: Option<String>,
+    #[arg(long, value_enum)]
+    pub sim: Option<SceneArg>,
+    /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
+    /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
+    #[arg(long, conflicts_with_all = ["sim", "frames"])]
+    pub rig: Option<PathBuf>,
     /// Simulator seed.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
@@ -252,8 +339,8 @@ pub struct TrackArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Simulator tool motion: line, square, circle, still, steps.
-    #[arg(long, default_value = "square")]
-    pub motion: String,
+    #[arg(long, value_enum, default_value_t = MotionArg::Square)]
+    pub motion: MotionArg,
     /// Simulator frames to run.
     #[arg(long, default_value_t = 300)]
     pub count: u64,
@@ -265,18 +352,22 @@ pub struct TrackArgs {
     pub speed_um_per_s: Option<f64>,
     /// How the tip is found to start tracking: motion-cue (the tool must move), geometric
     /// (one frame), template (needs --template).
-    #[arg(long, default_value = "motion-cue")]
-    pub detector: String,
+    #[arg(long, value_enum, default_value_t = DetectorArg::MotionCue)]
+    pub detector: DetectorArg,
     /// Tip template for --detector template (its centre is the tip).
     #[arg(long)]
     pub template: Option<PathBuf>,
     /// The tool, for the geometric detector: steel (an opaque needle) or glass (a transparent
     /// pipette, whose apex is faint near focus).
-    #[arg(long, default_value = "steel")]
-    pub tool: String,
+    #[arg(long, value_enum, default_value_t = ToolArg::Steel)]
+    pub tool: ToolArg,
     /// Frame rate of a recorded sequence without truth.json, for timestamps.
     #[arg(long, default_value_t = 30.0)]
     pub fps: f64,
+    /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
+    /// large: a lossless PNG per frame).
+    #[arg(long)]
+    pub record: bool,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,
@@ -289,8 +380,12 @@ pub struct TrackArgs {
 #[derive(Debug, Args)]
 pub struct FocusArgs {
     /// Self-focus on the simulator: tissue, dfts, clutter or pipette.
-    #[arg(long)]
-    pub sim: Option<String>,
+    #[arg(long, value_enum)]
+    pub sim: Option<SceneArg>,
+    /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
+    /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
+    #[arg(long, conflicts_with_all = ["sim", "stack"])]
+    pub rig: Option<PathBuf>,
     /// A real z-stack instead: a folder of numbered planes (e.g. stack0.0.jpg … stack0.16.jpg),
     /// in order of height.
     #[arg(long)]
@@ -306,15 +401,15 @@ pub struct FocusArgs {
     pub start_offset_um: f64,
     /// Search: bracket (coarse bracket, then a fitted focus curve; fewer moves) or dfts (the
     /// DFTS paper's Table I).
-    #[arg(long, default_value = "bracket")]
-    pub strategy: String,
+    #[arg(long, value_enum, default_value_t = FocusSearchArg::Bracket)]
+    pub strategy: FocusSearchArg,
     /// Focus measure: histogram_variance (DFTS), normalized_variance, tenengrad, brenner,
     /// laplacian_variance.
-    #[arg(long, default_value = "tenengrad")]
-    pub measure: String,
+    #[arg(long, value_enum, default_value_t = MeasureArg::Tenengrad)]
+    pub measure: MeasureArg,
     /// The tool: steel (sharpest at focus) or glass (a phase object: the dip between halos).
-    #[arg(long, default_value = "steel")]
-    pub tool: String,
+    #[arg(long, value_enum, default_value_t = ToolArg::Steel)]
+    pub tool: ToolArg,
     /// Actuation speed the reported time is computed at, µm/s (the DFTS paper: 125).
     #[arg(long, default_value_t = 125.0, allow_negative_numbers = true)]
     pub speed_um_per_s: f64,
@@ -324,6 +419,10 @@ pub struct FocusArgs {
     /// Stack: side of the region of interest centred on the detected tip, px.
     #[arg(long, default_value_t = 32)]
     pub roi_px: u32,
+    /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
+    /// large: a lossless PNG per frame).
+    #[arg(long)]
+    pub record: bool,
     /// Output folder for --sim (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -342,8 +441,8 @@ pub struct SegmentArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// What to segment: cells (whole cells of a 40x H&E section) or nuclei.
-    #[arg(long, default_value = "cells")]
-    pub target: String,
+    #[arg(long, value_enum, default_value_t = TargetArg::Cells)]
+    pub target: TargetArg,
     /// Cells: the image's pixel size, µm (default: the simulator's 40x, 0.203).
     #[arg(long, allow_negative_numbers = true)]
     pub um_per_px: Option<f64>,
@@ -420,8 +519,12 @@ pub struct PlanArgs {
 #[derive(Debug, Args)]
 pub struct CalibrateArgs {
     /// Simulator scene: tissue, dfts, clutter or pipette.
-    #[arg(long)]
-    pub sim: String,
+    #[arg(long, value_enum, required_unless_present = "rig")]
+    pub sim: Option<SceneArg>,
+    /// A rig file (rig.toml) naming the devices to run on, instead of --sim (see
+    /// docs/hardware.md; `micromanip devices fake` serves a protocol fake to try it).
+    #[arg(long, conflicts_with = "sim")]
+    pub rig: Option<PathBuf>,
     /// The calibration plane (focal plane, and the tip in it) this far above the specimen's
     /// top, µm, so the tip does not cut while calibrating; overrides the config's focal plane
     /// and tip start.
@@ -434,8 +537,8 @@ pub struct CalibrateArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Calibration trajectory: rectangle (4x4 steps), circle (16 points), grid (5x5), cross.
-    #[arg(long, default_value = "rectangle")]
-    pub trajectory: String,
+    #[arg(long, value_enum, default_value_t = TrajectoryArg::Rectangle)]
+    pub trajectory: TrajectoryArg,
     /// Step between calibration points, µm; shrunk so the trajectory fits the view.
     #[arg(long, default_value_t = 50.0, allow_negative_numbers = true)]
     pub step_um: f64,
@@ -454,12 +557,16 @@ pub struct CalibrateArgs {
     pub average_frames: u32,
     /// How the tip is found first: motion-cue (the tool makes a small seeking square) or
     /// geometric.
-    #[arg(long, default_value = "motion-cue")]
-    pub detector: String,
+    #[arg(long, value_enum, default_value_t = SeekDetectorArg::MotionCue)]
+    pub detector: SeekDetectorArg,
+    /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
+    /// large: a lossless PNG per frame).
+    #[arg(long)]
+    pub record: bool,
     /// Output folder (must not exist, or be empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,
-    /// Write into a non-empty folder.
+    /// Replace an existing output folder (only once the new run is complete).
     #[arg(long)]
     pub overwrite: bool,
 }
@@ -473,8 +580,8 @@ pub struct DetectTipArgs {
     /// geometric: segment the whole tool and take its far end (works on one image, also on
     /// transparent glass pipettes); template: best NCC match of --template (its centre is the
     /// tip); motion-cue: DFTS frame difference + Harris between --previous and --image.
-    #[arg(long, default_value = "geometric")]
-    pub method: String,
+    #[arg(long, value_enum, default_value_t = DetectorArg::Geometric)]
+    pub method: DetectorArg,
     /// Tip template for --method template.
     #[arg(long)]
     pub template: Option<PathBuf>,
@@ -483,8 +590,8 @@ pub struct DetectTipArgs {
     pub previous: Option<PathBuf>,
     /// The tool, for the geometric detector: steel (an opaque needle) or glass (a transparent
     /// pipette, whose apex is faint near focus).
-    #[arg(long, default_value = "steel")]
-    pub tool: String,
+    #[arg(long, value_enum, default_value_t = ToolArg::Steel)]
+    pub tool: ToolArg,
 }
 
 /// Options shared by every simulator command.
@@ -492,8 +599,8 @@ pub struct DetectTipArgs {
 pub struct SceneArgs {
     /// Scene preset: tissue (40x H&E section, steel needle), dfts (5x clean dish),
     /// clutter (5x, heavy blur and debris), pipette (40x, transparent glass pipette).
-    #[arg(long, default_value = "tissue")]
-    pub scene: String,
+    #[arg(long, value_enum, default_value_t = SceneArg::Tissue)]
+    pub scene: SceneArg,
     /// Random seed: the same seed and config give byte-identical frames.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
@@ -534,8 +641,8 @@ pub enum SimCommand {
         #[command(flatten)]
         scene: SceneArgs,
         /// Tool motion: line, square, circle, still, steps.
-        #[arg(long, default_value = "square")]
-        motion: String,
+        #[arg(long, value_enum, default_value_t = MotionArg::Square)]
+        motion: MotionArg,
         /// Number of frames.
         #[arg(long, default_value_t = 300)]
         frames: u64,
@@ -581,9 +688,9 @@ pub enum BenchCommand {
         reps: u32,
     },
     /// Time the vision operations on a recorded sequence and a template, with op names as in
-    /// `../shared/bench/` so the lines join with the OpenCV baselines on (op, size, threads).
+    /// `bench/baselines/` so the lines join with the OpenCV baselines on (op, size, threads).
     Vision(BenchVisionArgs),
-    /// Time the MPC step (eq. 14) on the MPC problem of `../shared/bench/` (manifest.json and
+    /// Time the MPC step (eq. 14) on the MPC problem of `bench/baselines/` (manifest.json and
     /// mpc_ref.csv), beside the proportional servo; JSON lines like `bench vision`.
     Control(BenchControlArgs),
 }
@@ -592,7 +699,7 @@ pub enum BenchCommand {
 #[derive(Debug, Args)]
 pub struct BenchControlArgs {
     /// Folder with `manifest.json` (its `mpc` entry) and the reference CSV, as
-    /// `../shared/bench/make_inputs.py` writes it.
+    /// `bench/baselines/make_inputs.py` writes it.
     #[arg(long)]
     pub inputs: PathBuf,
     /// Timed passes of the closed loop (at least 3), after one warm-up pass.
@@ -606,7 +713,7 @@ pub struct BenchControlArgs {
 /// `micromanip bench vision ...`
 #[derive(Debug, Args)]
 pub struct BenchVisionArgs {
-    /// Folder of frames (PNG/TIFF, as `sim record` or `../shared/bench/make_inputs.py` write).
+    /// Folder of frames (PNG/TIFF, as `sim record` or `bench/baselines/make_inputs.py` write).
     #[arg(long)]
     pub frames: PathBuf,
     /// Template image (e.g. a 64x64 crop at the tip).
@@ -623,7 +730,7 @@ pub struct BenchVisionArgs {
 /// `micromanip bench deform ...`
 #[derive(Debug, Args)]
 pub struct BenchDeformArgs {
-    /// The baseline inputs (../shared/bench/make_inputs.py): embryo_400x400.png and
+    /// The baseline inputs (bench/baselines/make_inputs.py): embryo_400x400.png and
     /// manifest.json for the Snake line; without it only the pipeline lines are printed.
     #[arg(long)]
     pub inputs: Option<PathBuf>,
@@ -633,4 +740,407 @@ pub struct BenchDeformArgs {
     /// Timed passes over the indentation run (81 frames each).
     #[arg(long, default_value_t = 3)]
     pub passes: u32,
+}
+
+/// A simulator scene (`--sim`, `--scene`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SceneArg {
+    /// 40x bright-field H&E section with a steel microneedle (the dissection paper).
+    Tissue,
+    /// 5x clean dish with a microneedle (the DFTS paper's clean condition).
+    Dfts,
+    /// 5x with heavy blur and debris (the DFTS paper's adverse condition).
+    Clutter,
+    /// 40x bath with a transparent glass pipette.
+    Pipette,
+}
+
+impl From<SceneArg> for Scene {
+    fn from(a: SceneArg) -> Self {
+        match a {
+            SceneArg::Tissue => Scene::Tissue,
+            SceneArg::Dfts => Scene::Dfts,
+            SceneArg::Clutter => Scene::Clutter,
+            SceneArg::Pipette => Scene::Pipette,
+        }
+    }
+}
+
+impl From<Scene> for SceneArg {
+    fn from(s: Scene) -> Self {
+        match s {
+            Scene::Tissue => SceneArg::Tissue,
+            Scene::Dfts => SceneArg::Dfts,
+            Scene::Clutter => SceneArg::Clutter,
+            Scene::Pipette => SceneArg::Pipette,
+        }
+    }
+}
+
+/// The embryo microinjection scene (`deform --sim`), not one of the rig scenes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum EmbryoSceneArg {
+    /// Zebrafish embryos held by suction, an injection pipette pressing in (Karimirad et al.).
+    Embryo,
+}
+
+/// A calibration trajectory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum TrajectoryArg {
+    /// 4x4 steps around a rectangle.
+    Rectangle,
+    /// 16 points on a circle.
+    Circle,
+    /// A 5x5 grid.
+    Grid,
+    /// A cross.
+    Cross,
+}
+
+impl From<TrajectoryArg> for TrajectoryShape {
+    fn from(a: TrajectoryArg) -> Self {
+        match a {
+            TrajectoryArg::Rectangle => TrajectoryShape::Rectangle,
+            TrajectoryArg::Circle => TrajectoryShape::Circle,
+            TrajectoryArg::Grid => TrajectoryShape::Grid,
+            TrajectoryArg::Cross => TrajectoryShape::Cross,
+        }
+    }
+}
+
+/// A detector that finds the tip while the tool moves or in one frame (no template).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SeekDetectorArg {
+    /// The DFTS motion cue (the tool makes a small seeking square).
+    MotionCue,
+    /// The whole tool segmented in one frame.
+    Geometric,
+}
+
+impl From<SeekDetectorArg> for DetectorKind {
+    fn from(a: SeekDetectorArg) -> Self {
+        match a {
+            SeekDetectorArg::MotionCue => DetectorKind::MotionCue,
+            SeekDetectorArg::Geometric => DetectorKind::Geometric,
+        }
+    }
+}
+
+/// Any tip detector.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DetectorArg {
+    /// The DFTS motion cue (the tool must move).
+    MotionCue,
+    /// The whole tool segmented in one frame.
+    Geometric,
+    /// The best NCC match of --template.
+    Template,
+}
+
+impl From<DetectorArg> for DetectorKind {
+    fn from(a: DetectorArg) -> Self {
+        match a {
+            DetectorArg::MotionCue => DetectorKind::MotionCue,
+            DetectorArg::Geometric => DetectorKind::Geometric,
+            DetectorArg::Template => DetectorKind::Template,
+        }
+    }
+}
+
+/// The tool.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ToolArg {
+    /// An opaque steel needle.
+    Steel,
+    /// A transparent glass pipette.
+    Glass,
+}
+
+impl From<ToolArg> for ToolKind {
+    fn from(a: ToolArg) -> Self {
+        match a {
+            ToolArg::Steel => ToolKind::Steel,
+            ToolArg::Glass => ToolKind::Glass,
+        }
+    }
+}
+
+/// A trial figure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum TrialArg {
+    /// A square.
+    Rectangle,
+    /// A circle.
+    Circle,
+}
+
+impl From<TrialArg> for Trial {
+    fn from(a: TrialArg) -> Self {
+        match a {
+            TrialArg::Rectangle => Trial::Rectangle,
+            TrialArg::Circle => Trial::Circle,
+        }
+    }
+}
+
+/// A path follower.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ControllerArg {
+    /// Eq. 14 model-predictive following.
+    Mpc,
+    /// The proportional visual servo.
+    Pservo,
+}
+
+impl From<ControllerArg> for PathController {
+    fn from(a: ControllerArg) -> Self {
+        match a {
+            ControllerArg::Mpc => PathController::Mpc,
+            ControllerArg::Pservo => PathController::Pservo,
+        }
+    }
+}
+
+/// A self-focus search.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum FocusSearchArg {
+    /// Coarse bracket, then a fitted focus curve.
+    Bracket,
+    /// The DFTS paper's Table I.
+    Dfts,
+}
+
+impl From<FocusSearchArg> for FocusStrategy {
+    fn from(a: FocusSearchArg) -> Self {
+        match a {
+            FocusSearchArg::Bracket => FocusStrategy::Bracket,
+            FocusSearchArg::Dfts => FocusStrategy::Dfts,
+        }
+    }
+}
+
+/// Depth compensation while moving.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DepthArg {
+    /// The paper's rule.
+    Step,
+    /// Dither.
+    Dither,
+    /// None.
+    None,
+}
+
+impl From<DepthArg> for DepthCompensation {
+    fn from(a: DepthArg) -> Self {
+        match a {
+            DepthArg::Step => DepthCompensation::Step,
+            DepthArg::Dither => DepthCompensation::Dither,
+            DepthArg::None => DepthCompensation::None,
+        }
+    }
+}
+
+/// A focus measure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+#[value(rename_all = "snake_case")]
+pub enum MeasureArg {
+    /// DFTS σ_hist.
+    HistogramVariance,
+    /// Normalised variance.
+    NormalizedVariance,
+    /// Tenengrad.
+    Tenengrad,
+    /// Brenner's gradient.
+    Brenner,
+    /// Variance of the Laplacian.
+    LaplacianVariance,
+}
+
+impl From<MeasureArg> for Measure {
+    fn from(a: MeasureArg) -> Self {
+        match a {
+            MeasureArg::HistogramVariance => Measure::HistogramVariance,
+            MeasureArg::NormalizedVariance => Measure::NormalizedVariance,
+            MeasureArg::Tenengrad => Measure::Tenengrad,
+            MeasureArg::Brenner => Measure::Brenner,
+            MeasureArg::LaplacianVariance => Measure::LaplacianVariance,
+        }
+    }
+}
+
+/// The curve fitted at each pipette edge for the dimple angle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DimpleFitArg {
+    /// A circle over 4–50 px.
+    Circle,
+    /// The paper's quadratic over 4–25 px.
+    Quadratic,
+}
+
+impl From<DimpleFitArg> for DimpleFit {
+    fn from(a: DimpleFitArg) -> Self {
+        match a {
+            DimpleFitArg::Circle => DimpleFit::Circle,
+            DimpleFitArg::Quadratic => DimpleFit::Quadratic,
+        }
+    }
+}
+
+/// `micromanip survey ...`
+#[derive(Debug, Subcommand)]
+pub enum SurveyCommand {
+    /// The dissection workflow per seed (each seed a run folder `seed_NNNN/`), summarised in
+    /// summary.json, summary.md (per seed: cells, outcomes, path error mean and max, lost-tip
+    /// recoveries, frames lost, time) and summary.svg.
+    Dissect(SurveyDissectArgs),
+}
+
+/// `micromanip survey dissect ...`
+#[derive(Debug, Args)]
+pub struct SurveyDissectArgs {
+    /// Seeds: A-B, or A,B,C, or a mix (1-5,9).
+    #[arg(long)]
+    pub seeds: String,
+    /// Seeds run at once (each on one core).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Simulator scene with a section to cut.
+    #[arg(long, value_enum, default_value_t = SceneArg::Tissue)]
+    pub sim: SceneArg,
+    /// Simulator config laid over the scene's defaults (e.g. a specimen variety).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The quick preset: 640x512 frames (the CI's size).
+    #[arg(long)]
+    pub quick: bool,
+    /// Follow a trial figure instead of cells: rectangle or circle.
+    #[arg(long, value_enum)]
+    pub trial: Option<TrialArg>,
+    /// Cut at most this many cells per seed.
+    #[arg(long, default_value_t = 3)]
+    pub max_cells: usize,
+    /// Path speed, µm/s.
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
+    pub speed_um_per_s: f64,
+    /// The path follower.
+    #[arg(long, value_enum, default_value_t = ControllerArg::Mpc)]
+    pub controller: ControllerArg,
+    /// Output folder (must not exist, or be empty, unless --overwrite).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replace an existing output folder (only once the new survey is complete).
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+/// What `segment` finds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum TargetArg {
+    /// Whole cells of a 40x H&E section.
+    Cells,
+    /// Nuclei.
+    Nuclei,
+}
+
+/// A scripted tool motion.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum MotionArg {
+    /// Back and forth along the robot's x axis.
+    Line,
+    /// Around a square.
+    Square,
+    /// Around a circle.
+    Circle,
+    /// No motion.
+    Still,
+    /// Settled moves to the points of a grid.
+    Steps,
+}
+
+impl From<MotionArg> for mm_rig::script::MotionKind {
+    fn from(a: MotionArg) -> Self {
+        use mm_rig::script::MotionKind;
+        match a {
+            MotionArg::Line => MotionKind::Line,
+            MotionArg::Square => MotionKind::Square,
+            MotionArg::Circle => MotionKind::Circle,
+            MotionArg::Still => MotionKind::Still,
+            MotionArg::Steps => MotionKind::Steps,
+        }
+    }
+}
+
+/// `micromanip devices ...`
+#[derive(Debug, Subcommand)]
+pub enum DevicesCommand {
+    /// List serial ports, the Sensapex units answering at the given addresses (unicast, never
+    /// a broadcast) and, in a build with GenICam support, the GenICam cameras.
+    List {
+        /// Sensapex addresses to ping (ip or ip:port; repeatable). A rig file's address is
+        /// pinged too.
+        #[arg(long = "sensapex")]
+        sensapex: Vec<String>,
+        /// A rig file whose manipulator address to ping.
+        #[arg(long)]
+        rig: Option<PathBuf>,
+        /// How long to wait for answers, ms.
+        #[arg(long, default_value_t = 300)]
+        wait_ms: u64,
+    },
+    /// Connect to each device of a rig file without moving anything and print its model,
+    /// firmware, position and image format.
+    Probe {
+        /// The rig file.
+        #[arg(long)]
+        rig: PathBuf,
+    },
+    /// Small explicit moves from the terminal, through the rig file's limits: each line is
+    /// an axis and a step (`x 5`, `z -2.5`); an empty line or any key while a move runs
+    /// stops it; `q` ends.
+    Jog {
+        /// The rig file.
+        #[arg(long)]
+        rig: PathBuf,
+        /// Largest step accepted, µm.
+        #[arg(long, default_value_t = 50.0)]
+        max_step_um: f64,
+        /// Jog speed, µm/s (clamped by the rig file's limits).
+        #[arg(long, default_value_t = 20.0)]
+        speed_um_per_s: f64,
+    },
+    /// Move each axis out and back by a small step at low speed and report the measured steps.
+    Check {
+        /// The rig file.
+        #[arg(long)]
+        rig: PathBuf,
+        /// Step, µm.
+        #[arg(long, default_value_t = 5.0)]
+        step_um: f64,
+        /// Speed, µm/s (clamped by the rig file's limits; a Sutter needs at least 81.25).
+        #[arg(long, default_value_t = 10.0)]
+        speed_um_per_s: f64,
+    },
+    /// Run a protocol fake until Ctrl-C and print the rig-file lines that reach it.
+    Fake {
+        /// Which device: sensapex, scientifica or sutter.
+        #[arg(value_enum)]
+        device: FakeDevice,
+        /// Sensapex: the loopback address and port to listen on.
+        #[arg(long, default_value = "127.0.0.1:55555")]
+        listen: String,
+        /// Scientifica, Sutter: serve on a pty (the only choice; printed as the port).
+        #[arg(long)]
+        pty: bool,
+    },
+}
+
+/// A protocol fake of `micromanip devices fake`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FakeDevice {
+    /// Sensapex uMp over UDP.
+    Sensapex,
+    /// Scientifica LinLab over a pty.
+    Scientifica,
+    /// Sutter MPC-200 over a pty.
+    Sutter,
 }

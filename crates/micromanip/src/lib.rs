@@ -17,7 +17,10 @@
 //! - [`segment_cmd`]: `micromanip segment` and `score-masks`.
 //! - [`plan_cmd`]: `micromanip plan`, cutting paths for selected cells.
 //! - [`dissect_cmd`]: `micromanip dissect`, calibrate, segment, plan and cut on the simulator.
-//! - [`dfts_cmd`]: `micromanip dfts`, detect, focus, track and servo along a user's path.
+//! - [`dfts`]: `micromanip dfts`, detect, focus, track and servo along a user's path.
+//! - [`rigs`]: the rig every workflow runs on, `--sim` or `--rig rig.toml`, as one type.
+//! - [`devices_cmd`]: `micromanip devices list|probe|jog|check|fake`.
+//! - [`serve`]: `micromanip serve`, the live web page: watch, steer and stop the rig.
 //! - [`html_report`]: a small self-contained HTML report (tables, inline SVG, images).
 
 pub mod bench_cmd;
@@ -26,12 +29,11 @@ pub mod bench_deform;
 pub mod bench_vision;
 pub mod calibrate_cmd;
 pub mod cli;
-pub mod cut_background;
 pub mod deform_cmd;
 pub mod detect_cmd;
-pub mod dfts_cmd;
+pub mod devices_cmd;
+pub mod dfts;
 pub mod dissect_cmd;
-pub mod dissect_plan;
 pub mod dissect_report;
 pub mod draw;
 pub mod focus_cmd;
@@ -40,12 +42,18 @@ pub mod html_report;
 pub mod inject;
 pub mod input;
 pub mod metrics;
+pub mod observers;
 pub mod output;
 pub mod plan_cmd;
+pub mod record;
+pub mod rigs;
+pub mod run_folder;
+pub mod runner;
 pub mod segment_cmd;
+pub mod serve;
 pub mod sim_cmd;
+pub mod survey_cmd;
 pub mod svg_plot;
-pub mod tool_focus;
 pub mod track_cmd;
 
 use std::ffi::OsString;
@@ -78,8 +86,12 @@ pub fn run<I: IntoIterator<Item = OsString>>(args: I) -> ExitCode {
         cli::Command::ScoreMasks(args) => segment_cmd::run_score(&args),
         cli::Command::Plan(args) => plan_cmd::run(&args),
         cli::Command::Dissect(args) => dissect_cmd::run(&args),
-        cli::Command::Dfts(args) => dfts_cmd::run(&args),
+        cli::Command::Dfts(args) => dfts::run(&args),
         cli::Command::Deform(args) => deform_cmd::run(&args),
+        cli::Command::Replay(args) => record::run(&args),
+        cli::Command::Survey(cli::SurveyCommand::Dissect(args)) => survey_cmd::run(&args),
+        cli::Command::Devices(command) => devices_cmd::run(command),
+        cli::Command::Serve(args) => serve::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -76,7 +76,12 @@ fn bad_config_values_name_key_value_range_and_file() {
     ]);
     assert!(stderr(&o).contains("/no/such/file.toml"), "{}", stderr(&o));
     let o = micromanip(&["sim", "render", "--scene", "brain", "--out", "x.png"]);
-    assert!(stderr(&o).contains("unknown scene \"brain\""), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("invalid value 'brain' for '--scene")
+            && stderr(&o).contains("possible values: tissue, dfts, clutter, pipette"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]
@@ -170,7 +175,7 @@ fn record_refuses_to_overwrite_and_checks_its_arguments() {
     let empty = dir.path().join("new");
     let e = empty.to_str().unwrap();
     for (args, needle) in [
-        (vec!["--motion", "zigzag"], "--motion \"zigzag\""),
+        (vec!["--motion", "zigzag"], "'zigzag' for '--motion"),
         (vec!["--frames", "0"], "--frames"),
         (vec!["--size-um", "-3"], "--size-um"),
         (vec!["--speed-um-per-s", "NaN"], "--speed-um-per-s"),
@@ -266,7 +271,7 @@ fn detect_tip_finds_the_rendered_needle_and_explains_bad_input() {
         "psychic",
     ]);
     assert!(
-        stderr(&o).contains("\"psychic\" is not a detection method"),
+        !o.status.success() && stderr(&o).contains("'psychic' for '--method"),
         "{}",
         stderr(&o)
     );
@@ -351,7 +356,7 @@ fn track_on_a_recorded_sequence_uses_its_truth_and_explains_bad_input() {
         (vec!["track", "--out", "x"], "--frames DIR"),
         (
             vec!["track", "--sim", "dfts", "--detector", "magic", "--out", "x"],
-            "\"magic\" is not a detection method",
+            "invalid value 'magic' for '--detector",
         ),
         (
             vec!["track", "--sim", "dfts", "--detector", "template", "--out", "x"],
@@ -361,7 +366,10 @@ fn track_on_a_recorded_sequence_uses_its_truth_and_explains_bad_input() {
             vec!["track", "--frames", "/no/such/dir", "--out", "x"],
             "/no/such/dir",
         ),
-        (vec!["track", "--sim", "brain", "--out", "x"], "unknown scene"),
+        (
+            vec!["track", "--sim", "brain", "--out", "x"],
+            "invalid value 'brain' for '--sim",
+        ),
     ] {
         let o = micromanip(&args);
         assert!(!o.status.success(), "{args:?}");

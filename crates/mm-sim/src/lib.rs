@@ -65,7 +65,8 @@ pub mod embryo;
 pub mod eval;
 pub mod glass;
 pub mod motion;
-pub mod motions;
+/// Scripted motions (they live in `mm-rig`, which every rig shares).
+pub use mm_rig::script as motions;
 pub mod needle;
 pub mod optics;
 pub mod rig;
