@@ -11,16 +11,18 @@
 //!
 //! - **arm only**: `FRAMES` grabs (default 300) with the focus still and the arm moving ±5 µm
 //!   along x, as in the bench, so every frame renders the pipette somewhere new;
-//! - **focus moving**: `FRAMES` grabs while, besides, the focus sweeps ±0.5 µm around the tip, 0.05 µm
-//!   a frame: the pipette comes from planes already in the cache (the sweep spans fewer planes
-//!   than it holds), and the specimen's defocus blur is redone whenever it changes (`world.rs`,
-//!   as in every scene);
+//! - **focus moving**: `FRAMES` grabs while, besides, the focus sweeps ±0.5 µm around the tip,
+//!   0.05 µm a frame: the pipette comes from planes already in the cache (the sweep spans fewer
+//!   planes than it holds), and the specimen's defocus blur is redone whenever it changes
+//!   (`world.rs`, as in every scene);
 //! - **cold**: grabs at focus offsets 2 µm apart, never seen before, so each computes one or two
-//!   new planes ([`mm_sim::glass::FOCUS_STEP_UM`] apart);
+//!   new planes ([`FOCUS_STEP_UM`] apart);
 //! - **glass only**: the pipette's part of a focus-moving frame, `GlassRenderer::draw` alone;
 //! - **tissue**: the `tissue` scene, arm only, as a yardstick of how loaded the machine is.
 //!
-//! The divan bench (`benches/bench_render.rs`) times the same scene by wall clock.
+//! Each timed phase also prints the range of the tip's focus offset and how many
+//! [`FOCUS_STEP_UM`] brackets no earlier frame needed. The divan bench
+//! (`benches/bench_render.rs`) times the same scene by wall clock. Results: `docs/pipette.md`.
 #![allow(clippy::disallowed_methods)] // a timing tool: it reads the wall clock on purpose
 
 use std::collections::BTreeSet;
