@@ -1,5 +1,5 @@
 //! The simulator's configuration: TOML sections `[camera]`, `[optics]`, `[manipulator]`,
-//! `[needle]`, `[specimen]`, `[cutting]` and `[background]`, with per-scene defaults.
+//! `[needle]`, `[specimen]` and `[cutting]`, with per-scene defaults.
 //!
 //! A user file is laid over the scene's defaults: every key is optional, an unknown key or a
 //! value of the wrong type is rejected naming the key and what is allowed, and every number is
@@ -23,8 +23,7 @@ pub enum Scene {
     Dfts,
     /// 5× view with heavy blur and debris (DFTS paper's adverse condition).
     Clutter,
-    /// 40× bath with a glass patch pipette rendered as a phase object, its optics and shape
-    /// fitted to a real focus stack (holypipette; `docs/pipette.md`).
+    /// 40× bath with a transparent glass pipette, lowest contrast at focus (holypipette data).
     Pipette,
 }
 
@@ -98,19 +97,9 @@ pub struct OpticsConfig {
     pub wavelength_um: f64,
     /// Effective defocus blur relative to a fully filled aperture (condenser aperture < 1).
     pub defocus_blur_factor: f64,
-    /// Condenser numerical aperture: the spread of illumination angles, which blurs the
-    /// defocused pattern of a transparent object (a glass pipette) and softens the edge of the
-    /// objective's pupil; a narrow condenser keeps fringes sharp.
+    /// Condenser numerical aperture: sets how fast the refraction halos of transparent
+    /// objects (glass pipettes) spread with defocus; a narrow condenser keeps them sharp.
     pub condenser_na: f64,
-    /// Refractive index of the medium (bath, immersion) the tool sits in.
-    pub medium_refractive_index: f64,
-    /// True for an upright microscope (light travels up, +z, to an objective above the slide);
-    /// false for an inverted one. Decides on which side of focus a phase object shows which
-    /// pattern.
-    pub upright: bool,
-    /// Tilt of the illumination against the optical axis (a decentred condenser), along image x
-    /// and y: a defocused pattern shifts by its distance from focus times tan(tilt).
-    pub illumination_tilt_deg: [f64; 2],
     /// Height of the focal plane above the slide at the start.
     pub focal_plane_z_um: f64,
     /// Extra blur of the whole image (dirty optics, DFTS adverse case), Gaussian sigma.
@@ -155,7 +144,7 @@ pub struct ManipulatorConfig {
 pub enum NeedleKind {
     /// An opaque steel or tungsten microneedle: a dark silhouette.
     Steel,
-    /// A transparent glass pipette: a phase object, rendered by wave optics ([`crate::glass`]).
+    /// A transparent glass pipette: a phase object, faint at focus, haloed when defocused.
     Glass,
 }
 
@@ -175,14 +164,12 @@ pub struct NeedleConfig {
     pub azimuth_deg: f64,
     /// Fraction of light a steel needle blocks.
     pub opacity: f64,
-    /// Growth of the radius beyond the cone, per µm² of distance from the tip (radius =
-    /// tip radius + s·tan(taper) + this·s²), 1/µm: a pulled pipette widens faster up its shank.
-    pub taper_curvature_per_um: f64,
     /// Glass: inner radius as a fraction of the outer radius (wall thickness).
     pub glass_inner_fraction: f64,
-    /// Glass: refractive index of the glass (borosilicate ≈ 1.47); its difference to the
-    /// medium's sets the phase delay.
-    pub glass_refractive_index: f64,
+    /// Glass: light absorbed through the thickest glass.
+    pub glass_absorption: f64,
+    /// Glass: refractive-index difference between glass and medium (phase contrast, TIE).
+    pub glass_index_contrast: f64,
 }
 
 /// Kinds of specimen.
@@ -223,25 +210,6 @@ pub struct CuttingConfig {
     pub damage_tolerance_um: f64,
 }
 
-/// What the optics add to every frame and that stays put in the image whatever the stage or
-/// the focus does: uneven illumination and the out-of-focus images of dust on the optics.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct BackgroundConfig {
-    /// Relative standard deviation of the mottled unevenness of the illumination (0 = even).
-    pub unevenness: f64,
-    /// Size of the largest blotches of the unevenness (finer octaves follow).
-    pub unevenness_scale_um: f64,
-    /// Out-of-focus dust motes per mm² of the field of view.
-    pub dust_per_mm2: f64,
-    /// Range of the motes' distance from focus, in the specimen's µm.
-    pub dust_defocus_um: [f64; 2],
-    /// Range of the motes' diameters, in the specimen's µm.
-    pub dust_diameter_um: [f64; 2],
-    /// Optical density of a mote; it also delays the light by this many radians.
-    pub dust_density: f64,
-}
-
 /// The whole simulator configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -258,8 +226,6 @@ pub struct SimConfig {
     pub specimen: SpecimenConfig,
     /// Cutting.
     pub cutting: CuttingConfig,
-    /// Fixed-pattern background of the optics.
-    pub background: BackgroundConfig,
 }
 
 /// Documentation and allowed range of one numeric (or choice) key.
@@ -363,25 +329,7 @@ pub const KEYS: &[KeyDoc] = &[
         "optics.condenser_na",
         0.01,
         1.4,
-        "condenser NA; blur of a glass pipette's defocused pattern, softness of the pupil edge",
-    ),
-    key(
-        "optics.medium_refractive_index",
-        1.0,
-        1.6,
-        "refractive index of the bath or immersion medium",
-    ),
-    key(
-        "optics.upright",
-        f64::NAN,
-        f64::NAN,
-        "true: upright microscope (light travels up); false: inverted (light travels down)",
-    ),
-    key(
-        "optics.illumination_tilt_deg",
-        -10.0,
-        10.0,
-        "[x, y] tilt of the illumination (decentred condenser), degrees; shifts defocused patterns",
+        "condenser NA; how fast halos of transparent objects spread with defocus",
     ),
     key(
         "optics.focal_plane_z_um",
@@ -500,22 +448,22 @@ pub const KEYS: &[KeyDoc] = &[
         "fraction of light a steel needle blocks",
     ),
     key(
-        "needle.taper_curvature_per_um",
-        0.0,
-        0.05,
-        "radius growth beyond the cone: radius = tip + s·tan(taper) + this·s², 1/µm",
-    ),
-    key(
         "needle.glass_inner_fraction",
         0.0,
         0.95,
         "glass: inner radius / outer radius",
     ),
     key(
-        "needle.glass_refractive_index",
+        "needle.glass_absorption",
+        0.0,
         1.0,
-        2.5,
-        "glass: refractive index of the glass (borosilicate ≈ 1.47)",
+        "glass: light absorbed through the thickest glass",
+    ),
+    key(
+        "needle.glass_index_contrast",
+        0.0,
+        1.0,
+        "glass: refractive-index step glass/medium; defocus contrast by transport of intensity",
     ),
     key(
         "specimen.kind",
@@ -534,42 +482,6 @@ pub const KEYS: &[KeyDoc] = &[
         0.05,
         1.0,
         "transmittance of clear paraffin or medium",
-    ),
-    key(
-        "background.unevenness",
-        0.0,
-        0.5,
-        "relative standard deviation of the illumination's mottle (0 = even)",
-    ),
-    key(
-        "background.unevenness_scale_um",
-        1.0,
-        100_000.0,
-        "size of the unevenness's largest blotches, µm",
-    ),
-    key(
-        "background.dust_per_mm2",
-        0.0,
-        10_000.0,
-        "out-of-focus dust motes on the optics per mm² of the field of view",
-    ),
-    key(
-        "background.dust_defocus_um",
-        1.0,
-        1000.0,
-        "[min, max] distance of the motes from focus, specimen µm (sets their rings' size)",
-    ),
-    key(
-        "background.dust_diameter_um",
-        0.1,
-        100.0,
-        "[min, max] diameter of a mote, specimen µm",
-    ),
-    key(
-        "background.dust_density",
-        0.0,
-        3.0,
-        "optical density of a mote (it also delays the light by this many radians)",
     ),
     key(
         "cutting.min_groove_width_um",
@@ -693,9 +605,6 @@ impl SimConfig {
                 wavelength_um: 0.55,
                 defocus_blur_factor: 0.6,
                 condenser_na: 0.1,
-                medium_refractive_index: 1.335,
-                upright: false,
-                illumination_tilt_deg: [0.0, 0.0],
                 focal_plane_z_um: 2.5,
                 extra_blur_px: 0.0,
                 focus_range_um: [-2000.0, 2000.0],
@@ -722,9 +631,9 @@ impl SimConfig {
                 elevation_deg: 35.0,
                 azimuth_deg: -30.0,
                 opacity: 0.97,
-                taper_curvature_per_um: 0.0,
                 glass_inner_fraction: 0.65,
-                glass_refractive_index: 1.47,
+                glass_absorption: 0.04,
+                glass_index_contrast: 0.06,
             },
             specimen: SpecimenConfig {
                 kind: SpecimenKind::Tissue,
@@ -736,14 +645,6 @@ impl SimConfig {
             cutting: CuttingConfig {
                 min_groove_width_um: 1.0,
                 damage_tolerance_um: 1.0,
-            },
-            background: BackgroundConfig {
-                unevenness: 0.0,
-                unevenness_scale_um: 20.0,
-                dust_per_mm2: 0.0,
-                dust_defocus_um: [20.0, 80.0],
-                dust_diameter_um: [1.0, 4.0],
-                dust_density: 0.3,
             },
         };
         match scene {
@@ -782,39 +683,15 @@ impl SimConfig {
             }
             Scene::Pipette => {
                 let mut c = tissue_like;
-                // holypipette-like: 40x, 0.1875 µm/px, monochrome 8-bit, a glass pipette in a bath
-                // on an upright rig. The optics and the pipette's shape were FITTED to the
-                // holypipette focus stack `stacks_2017-11-02/stack0.*` (docs/pipette.md), so the
-                // realism test against that stack is not held out.
+                // holypipette-like: 40x, ~0.19 µm/px, monochrome 8-bit, glass pipette in a bath.
                 c.camera.color = false;
                 c.camera.pixel_pitch_um = 6.0;
-                // The holypipette frames are evenly lit (corners within 2 grey levels of the
-                // centre) with the bath at 162 of 255.
-                c.camera.vignetting = 0.0;
-                c.camera.illumination_electrons_per_ms = 1264.0;
                 c.optics.focal_plane_z_um = 50.0;
-                c.optics.upright = true;
-                c.optics.numerical_aperture = 0.655;
-                c.optics.condenser_na = 0.073;
-                c.optics.illumination_tilt_deg = [0.0, 0.94];
                 c.needle.kind = NeedleKind::Glass;
-                c.needle.tip_radius_um = 0.726;
-                c.needle.taper_half_angle_deg = 5.61;
-                c.needle.taper_curvature_per_um = 0.0;
-                c.needle.glass_inner_fraction = 0.649;
-                c.needle.glass_refractive_index = 1.454;
-                c.needle.elevation_deg = 35.0;
-                c.needle.azimuth_deg = -2.55;
-                // The holypipette background: blotches (1.5 % standard deviation) 2–5 µm across
-                // and a few faint rings 3–4 µm wide, the out-of-focus images of dust (about five
-                // a frame).
-                c.background.unevenness = 0.015;
-                c.background.unevenness_scale_um = 5.0;
-                c.background.dust_per_mm2 = 100.0;
-                // Faint rings (a few grey levels) 20–30 px across: weak motes a few µm from focus
-                // in the image's scale.
-                c.background.dust_defocus_um = [4.0, 10.0];
-                c.background.dust_density = 0.08;
+                c.needle.tip_radius_um = 0.8;
+                c.needle.taper_half_angle_deg = 5.0;
+                c.needle.elevation_deg = 15.0;
+                c.needle.azimuth_deg = 0.0;
                 // A bath with a faintly uneven background, as in the holypipette frames.
                 c.specimen.kind = SpecimenKind::Clutter;
                 c.specimen.clutter = ClutterParams::clean();
@@ -910,14 +787,6 @@ impl SimConfig {
                 self.optics.focal_plane_z_um.to_string(),
                 &format!("outside optics.focus_range_um [{lo}, {hi}]"),
             ));
-        }
-        for (key, [lo, hi]) in [
-            ("background.dust_defocus_um", self.background.dust_defocus_um),
-            ("background.dust_diameter_um", self.background.dust_diameter_um),
-        ] {
-            if lo > hi {
-                return Err(invalid(key, format!("[{lo}, {hi}]"), "min must not exceed max"));
-            }
         }
         let sections: [(&str, Result<(), crate::specimen::ParamError>); 2] = [
             ("specimen.tissue", self.specimen.tissue.validate()),

@@ -8,9 +8,8 @@
 //! masks, true focus) behind an evaluation API ([`GroundTruth`]) that algorithm crates cannot
 //! reach. It models what makes the real problem hard:
 //! - optics: µm per pixel from magnification and pixel pitch; defocus blur growing with the
-//!   distance from the focal plane, per point along the tilted needle ([`needle`], [`optics`]);
-//!   a glass pipette as a phase object whose dark cone, bright lumen and fringes come from
-//!   wave optics, per point along its tilted shank ([`glass`]);
+//!   distance from the focal plane, per point along the tilted needle; a glass pipette that is
+//!   a phase object, faint in focus ([`needle`], [`optics`]);
 //! - camera: shot and read noise, black level, vignetting, 8- or 12-bit, a Bayer mosaic for
 //!   colour ([`sensor`], [`bayer`]);
 //! - manipulator: latency, speed and acceleration limits, step resolution, backlash, vibration,
@@ -57,13 +56,11 @@
 //! ```
 #![deny(missing_docs)]
 
-pub mod background;
 pub mod bayer;
 pub mod config;
 pub mod cutting;
 pub mod embryo;
 pub mod eval;
-pub mod glass;
 pub mod motion;
 /// Scripted motions (they live in `mm-rig`, which every rig shares).
 pub use mm_rig::script as motions;

@@ -10,9 +10,11 @@
 //! table look-ups.
 //!
 //! A steel needle multiplies the light by `1 − opacity · coverage`. A glass pipette is a phase
-//! object, rendered by wave optics in [`crate::glass`].
+//! object: by the transport-of-intensity equation its image is `1 − Δn · dz · ∇²t`, where `t`
+//! is the glass thickness and `dz` the defocus, so it is almost invisible in focus and gains
+//! bright and dark halos, whose sign flips across focus, when defocused.
 
-use crate::config::NeedleConfig;
+use crate::config::{NeedleConfig, NeedleKind};
 use crate::optics::Optics;
 
 /// Width of the blur tail rendered on each side, in sigmas (Φ(−3) ≈ 0.13 %: under a third of a
@@ -31,10 +33,16 @@ const MAX_SIGMA_PX: f64 = 40.0;
 const INTERPOLATE_PER_SIGMA: f32 = 0.25;
 /// Longest interpolated run, px.
 const MAX_INTERPOLATION_STEP: usize = 8;
+/// Largest relative intensity change the refraction of a glass wall produces.
+const GLASS_PHASE_LIMIT: f32 = 0.6;
+/// Lowest and highest transmission factors a glass pipette can produce.
+const GLASS_FACTOR_RANGE: (f32, f32) = (0.05, 3.0);
+
 /// The normal cumulative distribution Φ as a table over `[-Z_MAX, Z_MAX]`.
 #[derive(Debug, Clone)]
 pub struct NormalCdfTable {
     values: Vec<f32>,
+    z_pdf: Vec<f32>,
 }
 
 const Z_MAX: f32 = 6.0;
@@ -50,7 +58,22 @@ impl NormalCdfTable {
                 (0.5 * erfc(-z / std::f64::consts::SQRT_2)) as f32
             })
             .collect();
-        Self { values }
+        let z_pdf = (0..n)
+            .map(|i| {
+                let z = i as f64 / CDF_STEPS_PER_UNIT as f64 - Z_MAX as f64;
+                (z * (-0.5 * z * z).exp() / (2.0 * std::f64::consts::PI).sqrt()) as f32
+            })
+            .collect();
+        Self { values, z_pdf }
+    }
+
+    /// z·φ(z), linearly interpolated (zero beyond the table).
+    #[inline]
+    pub fn z_pdf(&self, z: f32) -> f32 {
+        let t = ((z + Z_MAX) * CDF_STEPS_PER_UNIT).clamp(0.0, (self.z_pdf.len() - 2) as f32);
+        let i = t as usize;
+        let f = t - i as f32;
+        self.z_pdf[i] + f * (self.z_pdf[i + 1] - self.z_pdf[i])
     }
 
     /// Φ(z), linearly interpolated.
@@ -90,6 +113,15 @@ fn erfc(x: f64) -> f64 {
     }
 }
 
+/// tanh by a Padé approximant (error below 0.025 on [-3, 3]): shape, not precision, matters
+/// in the soft limit it implements.
+#[inline]
+fn fast_tanh(x: f32) -> f32 {
+    let x = x.clamp(-3.0, 3.0);
+    let x2 = x * x;
+    x * (27.0 + x2) / (27.0 + 9.0 * x2)
+}
+
 /// Where the needle is in one frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NeedlePose {
@@ -110,7 +142,7 @@ pub struct RowSpan {
     pub x1: u32,
 }
 
-/// Draws the steel needle into a per-sample transmission buffer.
+/// Draws the needle into a per-sample transmission buffer.
 #[derive(Debug, Clone)]
 pub struct NeedleRenderer {
     config: NeedleConfig,
@@ -222,9 +254,15 @@ impl NeedleRenderer {
         }
         let y_hi = y_hi as usize;
 
+        let glass = c.kind == NeedleKind::Glass;
         let opacity = c.opacity as f32;
+        let inner_fraction = c.glass_inner_fraction as f32;
+        let absorption = c.glass_absorption as f32;
+        // TIE: I/I0 = 1 − Δn · dz · ∇²t, with ∇² in 1/µm² and t in µm.
+        let tie_gain = (c.glass_index_contrast / (um_per_px * um_per_px)) as f32;
         let sigma0_um = self.optics.diffraction_sigma_um;
         let blur_per_um = self.optics.blur_per_um;
+        let phase_blur_per_um = self.optics.phase_blur_per_um as f32;
         let extra2 = self.optics.extra_blur_px * self.optics.extra_blur_px;
         let inv_px2 = 1.0 / (um_per_px * um_per_px);
         let (cxf, cyf, axf, ayf, nxf, nyf) =
@@ -264,7 +302,39 @@ impl NeedleRenderer {
                 // Rounded tip: fade the bar out over the tip radius behind the centre.
                 let end = self.cdf.cdf((u + tip_r) * inv_s);
                 let cov_outer = (self.cdf.cdf((r - v) * inv_s) - self.cdf.cdf((-r - v) * inv_s)) * end;
-                let t = 1.0 - opacity * cov_outer;
+                let t = if glass {
+                    let ri = r * inner_fraction;
+                    let cov_inner = (self.cdf.cdf((ri - v) * inv_s) - self.cdf.cdf((-ri - v) * inv_s)) * end;
+                    // The refraction pattern spreads with the condenser's aperture, not the
+                    // objective's, so it has its own, smaller blur.
+                    let phase_defocus = phase_blur_per_um * dz;
+                    let sigma_p = ((sigma0_um as f32 * sigma0_um as f32 + phase_defocus * phase_defocus)
+                        * inv_px2 as f32
+                        + extra2 as f32
+                        + PIXEL_APERTURE_VARIANCE_PX2)
+                        .sqrt()
+                        .min(max_sigma);
+                    let inv_p = 1.0 / sigma_p;
+                    let end_p = self.cdf.cdf((u + tip_r) * inv_p);
+                    // Second derivative across the axis of a blurred bar of half-width q:
+                    // (z2·φ(z2) − z1·φ(z1)) / σ², with z1 = (q − v)/σ, z2 = (−q − v)/σ.
+                    let d2 = |q: f32| {
+                        let z1 = (q - v) * inv_p;
+                        let z2 = (-q - v) * inv_p;
+                        (self.cdf.z_pdf(z2) - self.cdf.z_pdf(z1)) * inv_p * inv_p
+                    };
+                    // Glass thickness through the wall ≈ outer rod minus the water core (µm),
+                    // so ∇²t ≈ 2·(r·Φ''(r) − rᵢ·Φ''(rᵢ)) in µm/px².
+                    let laplacian = 2.0 * um_per_px as f32 * (r * d2(r) - ri * d2(ri)) * end_p;
+                    let wall = cov_outer - inner_fraction * cov_inner;
+                    // The TIE is linear in dz; real refraction patterns saturate (light is only
+                    // redistributed), so compress the phase term softly.
+                    let phase = tie_gain * dz * laplacian;
+                    let phase = GLASS_PHASE_LIMIT * fast_tanh(phase / GLASS_PHASE_LIMIT);
+                    (1.0 - absorption * wall - phase).clamp(GLASS_FACTOR_RANGE.0, GLASS_FACTOR_RANGE.1)
+                } else {
+                    1.0 - opacity * cov_outer
+                };
                 (t, sigma)
             };
             // Evaluate every pixel where the needle is sharp, and every few pixels (then
@@ -294,7 +364,7 @@ impl NeedleRenderer {
 }
 
 /// Columns `[x0, x1)` where the horizontal line at height `y` crosses the convex polygon.
-pub(crate) fn row_interval(poly: &[(f64, f64); 4], y: f64, width: usize) -> Option<(usize, usize)> {
+fn row_interval(poly: &[(f64, f64); 4], y: f64, width: usize) -> Option<(usize, usize)> {
     let mut lo = f64::MAX;
     let mut hi = f64::MIN;
     for i in 0..4 {
@@ -336,6 +406,12 @@ mod tests {
         assert!((t.cdf(-2.0) - 0.022_750_1).abs() < 1e-5);
         assert_eq!(t.cdf(-50.0), t.cdf(-Z_MAX));
         assert!(t.cdf(50.0) > 0.999_999);
+        assert!((t.z_pdf(1.0) - 0.241_970_7).abs() < 1e-5);
+        assert!(t.z_pdf(-40.0).abs() < 1e-6);
+        for i in -30..=30 {
+            let x = i as f32 / 10.0;
+            assert!((fast_tanh(x) - x.tanh()).abs() < 0.025, "{x}");
+        }
     }
 
     fn render(config: &SimConfig, pose: NeedlePose) -> (Vec<f32>, usize, usize) {
@@ -412,5 +488,51 @@ mod tests {
         // Light reaches the axis more when blurred; the shadow reaches further aside.
         assert!(blurred[80 * w + 56] > sharp[80 * w + 56]);
         assert!(blurred[70 * w + 56] < sharp[70 * w + 56]);
+    }
+
+    #[test]
+    fn glass_is_faint_in_focus_and_haloed_out_of_focus_with_sign_flip() {
+        let mut c = SimConfig::for_scene(Scene::Pipette);
+        c.needle.azimuth_deg = 0.0;
+        let contrast = |dz: f64| {
+            let (f, w, _) = render(
+                &c,
+                NeedlePose {
+                    apex_px: (50.0, 80.0),
+                    apex_focus_offset_um: dz,
+                },
+            );
+            // Around the tip only: further up the tilted shank the glass is out of focus anyway.
+            (60..100)
+                .flat_map(|y| (40..66).map(move |x| (x, y)))
+                .map(|(x, y)| (f[y * w + x] - 1.0).abs() as f64)
+                .sum::<f64>()
+        };
+        let at_focus = contrast(0.0);
+        let above = contrast(4.0);
+        let below = contrast(-4.0);
+        assert!(above > 3.0 * at_focus, "focus {at_focus}, defocused {above}");
+        assert!(below > 3.0 * at_focus);
+        let (fa, w, _) = render(
+            &c,
+            NeedlePose {
+                apex_px: (50.0, 80.0),
+                apex_focus_offset_um: 4.0,
+            },
+        );
+        let (fb, _, _) = render(
+            &c,
+            NeedlePose {
+                apex_px: (50.0, 80.0),
+                apex_focus_offset_um: -4.0,
+            },
+        );
+        let i = 80 * w + 53; // on the axis just behind the apex
+        assert!(
+            (fa[i] - 1.0) * (fb[i] - 1.0) < 0.0,
+            "halo sign flips across focus: {} vs {}",
+            fa[i],
+            fb[i]
+        );
     }
 }

@@ -19,6 +19,9 @@ pub struct Optics {
     pub blur_per_um: f64,
     /// Blur of the whole image regardless of focus, px.
     pub extra_blur_px: f64,
+    /// Gaussian sigma per µm of defocus of the refraction pattern of a phase object (set by
+    /// the condenser aperture, not the objective's).
+    pub phase_blur_per_um: f64,
     /// Depth of field, µm (Shillaber: λ/NA² + e/(M·NA)).
     pub depth_of_field_um: f64,
 }
@@ -38,6 +41,8 @@ impl Optics {
             diffraction_sigma_um: DIFFRACTION_SIGMA_PER_LAMBDA_OVER_NA * o.wavelength_um / na,
             blur_per_um: 0.5 * half_angle_tan * o.defocus_blur_factor,
             extra_blur_px: o.extra_blur_px,
+            phase_blur_per_um: 0.5 * o.condenser_na
+                / (1.0 - o.condenser_na * o.condenser_na).max(1e-6).sqrt(),
             depth_of_field_um: config.depth_of_field_um(),
         }
     }

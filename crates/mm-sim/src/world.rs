@@ -8,11 +8,10 @@ use mm_rig::{Command, RigErrorKind};
 use nalgebra::{Matrix3, Rotation3, Unit, Vector3 as NVector3};
 
 use crate::bayer;
-use crate::config::{NeedleKind, SimConfig, SpecimenKind};
+use crate::config::{SimConfig, SpecimenKind};
 use crate::cutting::{GrooveLayer, Stroke};
-use crate::glass::GlassRenderer;
 use crate::motion::{Mechanics, SUBSTEP_NS};
-use crate::needle::{NeedlePose, NeedleRenderer, RowSpan};
+use crate::needle::{NeedlePose, NeedleRenderer};
 use crate::optics::{blur, BlurScratch, Optics, NEGLIGIBLE_SIGMA_PX};
 use crate::rng::SimRng;
 use crate::sensor::{digitise_row, NoiseLanes, Readout};
@@ -34,58 +33,12 @@ const STREAM_SPECIMEN: u64 = 1;
 const STREAM_MOUNTING: u64 = 2;
 const STREAM_MECHANICS: u64 = 3;
 const STREAM_NOISE: u64 = 4;
-const STREAM_BACKGROUND: u64 = 5;
 /// Re-blur the specimen when the needed sigma changes by more than this (px).
 const REBLUR_TOLERANCE_PX: f64 = 0.02;
 /// Add a groove stroke once the tip has moved this far (px) since the last one.
 const STROKE_STEP_PX: f64 = 0.5;
 /// Groove floor is a little darker than clear paraffin (compressed, roughened wax).
 const GROOVE_TRANSMITTANCE_FACTOR: f32 = 0.97;
-
-/// The tool's renderer: an opaque needle's silhouette or a glass pipette's wave optics.
-#[derive(Debug)]
-enum ToolRenderer {
-    Steel(NeedleRenderer),
-    Glass(Box<GlassRenderer>),
-}
-
-impl ToolRenderer {
-    fn new(config: &SimConfig, optics: Optics) -> Self {
-        match config.needle.kind {
-            NeedleKind::Steel => Self::Steel(NeedleRenderer::new(config.needle.clone(), optics)),
-            NeedleKind::Glass => Self::Glass(Box::new(GlassRenderer::new(config))),
-        }
-    }
-
-    /// Unit vector, in the image, from the tip towards the shank.
-    fn axis(&self) -> (f64, f64) {
-        match self {
-            Self::Steel(r) => r.axis(),
-            Self::Glass(r) => r.optics().axis,
-        }
-    }
-
-    fn clear(&mut self, factor: &mut [f32], width: usize, channels: usize) {
-        match self {
-            Self::Steel(r) => r.clear(factor, width, channels),
-            Self::Glass(r) => r.clear(factor, width, channels),
-        }
-    }
-
-    fn draw(&mut self, pose: NeedlePose, factor: &mut [f32], width: usize, height: usize, channels: usize) {
-        match self {
-            Self::Steel(r) => r.draw(pose, factor, width, height, channels),
-            Self::Glass(r) => r.draw(pose, factor, width, height, channels),
-        }
-    }
-
-    fn spans(&self) -> &[RowSpan] {
-        match self {
-            Self::Steel(r) => r.spans(),
-            Self::Glass(r) => r.spans(),
-        }
-    }
-}
 
 /// Ground truth about the tip at one frame's mid-exposure.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -133,7 +86,7 @@ pub(crate) struct World {
     noise_row: Vec<f32>,
     pub noise: NoiseLanes,
     blur_scratch: BlurScratch,
-    needle: ToolRenderer,
+    needle: NeedleRenderer,
     pub mech: Mechanics,
     pub stage_from_robot: Affine3<Stage, Um>,
     pub clock: SimClock,
@@ -194,19 +147,12 @@ impl World {
         let (cx, cy) = ((width as f32 - 1.0) / 2.0, (height as f32 - 1.0) / 2.0);
         let corner2 = cx * cx + cy * cy;
         let vignetting = c.vignetting as f32;
-        let mut illumination: Vec<f32> = (0..width * height)
+        let illumination = (0..width * height)
             .map(|i| {
                 let (x, y) = ((i % width) as f32 - cx, (i / width) as f32 - cy);
                 centre_electrons * (1.0 - vignetting * (x * x + y * y) / corner2)
             })
             .collect();
-        // The optics' fixed pattern (uneven light, out-of-focus dust) stays put in the image.
-        let mut background_rng = SimRng::new(seed, STREAM_BACKGROUND);
-        if let Some(pattern) = crate::background::fixed_pattern(&config, width, height, &mut background_rng) {
-            for (light, p) in illumination.iter_mut().zip(pattern) {
-                *light *= p;
-            }
-        }
 
         let mut mount_rng = SimRng::new(seed, STREAM_MOUNTING);
         let linear = draw_mounting(&config, &mut mount_rng);
@@ -222,7 +168,7 @@ impl World {
 
         let mech = Mechanics::new(m.clone(), home, SimRng::new(seed, STREAM_MECHANICS));
         let noise = NoiseLanes::new(&mut SimRng::new(seed, STREAM_NOISE));
-        let needle = ToolRenderer::new(&config, optics);
+        let needle = NeedleRenderer::new(config.needle.clone(), optics);
         Self {
             focal_z_um: config.optics.focal_plane_z_um,
             seed,

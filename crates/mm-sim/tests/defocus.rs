@@ -1,6 +1,6 @@
 //! Defocus blur grows with the tip's distance from the focal plane (steel needle), a glass
-//! pipette's tip contrast dips near focus between two halo peaks (as the holypipette stack does
-//! around its nominal plane), and the specimen blurs when the objective's focus leaves it.
+//! pipette has its lowest contrast at focus (as the holypipette stacks show), and the specimen
+//! blurs when the objective's focus leaves it.
 
 #![allow(clippy::unwrap_used)] // test code: a panic is the failure report
 
@@ -56,43 +56,13 @@ fn steel_tip_sharpness_falls_monotonically_with_defocus() {
     }
 }
 
-/// The tip's contrast through focus: Tenengrad over 32×32 px around the apex (the ROI of
-/// `mm-control`'s `focus_holypipette.rs`). On the real stack it has a deep dip at the nominal
-/// plane between halo peaks 1 and 2 µm either side, 4–5× higher; the model puts the dip
-/// 1–2 µm from the apex's geometric focus, with the focal plane downstream of the apex (above
-/// it, on the upright `pipette` scene): a phase object's contrast is lowest where its strongest
-/// refraction and the pupil's loss balance, not exactly at the glass's axis
-/// (`pipette_realism.rs` prints both curves).
 #[test]
-fn glass_pipette_tip_contrast_dips_near_focus_between_two_halo_peaks() {
-    let offsets: Vec<f64> = (-12..=8).map(|k| f64::from(k) * 0.5).collect();
-    let curve: Vec<f64> = offsets
-        .iter()
-        .map(|&dz| tip_sharpness(Scene::Pipette, dz, 16, 0.0))
-        .collect();
-    // The dip: a local minimum within 3 µm of focus, between peaks within 2.5 µm on either
-    // side; the deepest such (depth = the lower peak over the minimum) must be at least 2.
-    let peak = |range: std::ops::Range<usize>| range.map(|i| curve[i]).fold(0.0, f64::max);
-    let reach = 5; // samples: 2.5 µm
-    let (depth, dip) = (1..offsets.len() - 1)
-        .filter(|&i| offsets[i].abs() <= 3.0 && curve[i] < curve[i - 1] && curve[i] < curve[i + 1])
-        .map(|i| {
-            let before = peak(i.saturating_sub(reach)..i);
-            let after = peak(i + 1..(i + 1 + reach).min(offsets.len()));
-            (before.min(after) / curve[i], i)
-        })
-        .fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
-    let table: Vec<String> = offsets
-        .iter()
-        .zip(&curve)
-        .map(|(dz, m)| format!("{dz:+.1}: {m:.0}"))
-        .collect();
-    assert!(
-        depth >= 2.0,
-        "deepest dip {depth:.2}× at {:+.1} µm: {}",
-        offsets[dip],
-        table.join(", ")
-    );
+fn glass_pipette_contrast_is_lowest_at_focus() {
+    let at_focus = tip_sharpness(Scene::Pipette, 0.0, 6, 6.0);
+    for dz in [-6.0, -4.0, -2.0, 2.0, 4.0, 6.0] {
+        let m = tip_sharpness(Scene::Pipette, dz, 6, 6.0);
+        assert!(m > 1.5 * at_focus, "dz {dz}: {m} vs focus {at_focus}");
+    }
 }
 
 #[test]

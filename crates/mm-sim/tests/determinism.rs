@@ -6,7 +6,7 @@ mod common;
 
 use common::{grab_hashes, small};
 use mm_core::{Frame, PixelFormat, Point3};
-use mm_rig::{Camera, Focus, Manipulator};
+use mm_rig::{Camera, Manipulator};
 use mm_sim::{Scene, SimState, Simulator};
 
 #[test]
@@ -73,28 +73,4 @@ fn restore_refuses_a_foreign_state_format() {
     state.format += 1;
     let e = Simulator::restore(config, &state).unwrap_err();
     assert!(e.to_string().contains("format"), "{e}");
-}
-
-#[test]
-fn save_and_restore_continue_identically_with_the_glass_pipette() {
-    // The glass renderer caches focus planes: a restored simulator starts with none and must
-    // still draw the same bytes (the focus moves too, so new planes are computed on both sides).
-    let config = small(Scene::Pipette, 240, 200);
-    let original = Simulator::new(config.clone(), 5).unwrap();
-    let mut focus = original.focus();
-    let z0 = focus.z_um().unwrap();
-    drive(&original, 12, false);
-    focus.move_z_to(z0 + 1.3).unwrap();
-    drive(&original, 5, false);
-    let saved = original.save_state();
-    let continue_run = |sim: &Simulator| {
-        let mut f = sim.focus();
-        let mut hashes = drive(sim, 6, false);
-        f.move_z_to(z0 - 2.1).unwrap();
-        hashes.extend(drive(sim, 6, false));
-        hashes
-    };
-    let continued = continue_run(&original);
-    let restored = Simulator::restore(config, &saved).unwrap();
-    assert_eq!(continued, continue_run(&restored));
 }

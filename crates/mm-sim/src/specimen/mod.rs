@@ -6,7 +6,7 @@
 
 pub mod clutter;
 mod labels;
-pub(crate) mod noise;
+mod noise;
 mod outline;
 #[cfg(test)]
 mod preview;

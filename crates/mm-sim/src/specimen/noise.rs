@@ -51,13 +51,13 @@ impl ValueNoise {
 }
 
 /// Fractal sum of value noise: octaves twice as fine at half the amplitude, in `[0, 1]`.
-pub(crate) struct Fbm {
+pub(super) struct Fbm {
     octaves: Vec<ValueNoise>,
 }
 
 impl Fbm {
     /// Noise with its coarsest nodes `spacing_px` apart, not repeating over `extent_px`.
-    pub(crate) fn new(rng: &mut SimRng, extent_px: f64, spacing_px: f64, octaves: usize) -> Self {
+    pub(super) fn new(rng: &mut SimRng, extent_px: f64, spacing_px: f64, octaves: usize) -> Self {
         let octaves = (0..octaves)
             .map(|k| {
                 let spacing = (spacing_px / f64::from(1u32 << k)).max(1.0);
@@ -68,7 +68,7 @@ impl Fbm {
         Self { octaves }
     }
 
-    pub(crate) fn sample(&self, x: f64, y: f64) -> f64 {
+    pub(super) fn sample(&self, x: f64, y: f64) -> f64 {
         let (mut sum, mut norm, mut amplitude) = (0.0, 0.0, 1.0);
         for octave in &self.octaves {
             sum += amplitude * octave.sample(x, y);
@@ -81,7 +81,7 @@ impl Fbm {
 
 /// A smooth field sampled every `step_px` over `[0, width] × [0, height]` and upsampled
 /// bilinearly, so the per-pixel cost does not depend on how expensive the field is.
-pub(crate) struct CoarseField {
+pub(super) struct CoarseField {
     values: Vec<f32>,
     nx: usize,
     ny: usize,
@@ -89,7 +89,7 @@ pub(crate) struct CoarseField {
 }
 
 impl CoarseField {
-    pub(crate) fn new(width: f64, height: f64, step_px: f64, mut f: impl FnMut(f64, f64) -> f64) -> Self {
+    pub(super) fn new(width: f64, height: f64, step_px: f64, mut f: impl FnMut(f64, f64) -> f64) -> Self {
         let nx = (width / step_px).ceil() as usize + 2;
         let ny = (height / step_px).ceil() as usize + 2;
         let mut values = Vec::with_capacity(nx * ny);
@@ -107,7 +107,7 @@ impl CoarseField {
     }
 
     /// The field at every pixel of a `width × height` image, row-major.
-    pub(crate) fn upsample(&self, width: usize, height: usize) -> Vec<f32> {
+    pub(super) fn upsample(&self, width: usize, height: usize) -> Vec<f32> {
         let limit = |n: usize| (n - 1) as f64 - 1e-6;
         let columns: Vec<(usize, f32)> = (0..width)
             .map(|x| {
