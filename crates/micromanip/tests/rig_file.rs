@@ -53,7 +53,7 @@ fn bad_rig_files_are_refused_naming_the_key_and_the_file() {
         ),
         (format!("{SIM_CAMERA}fps = 30\n[manipulator]\nkind = \"sim\"\n"), "camera.fps is only for"),
         (
-            "pixel_size_um = 0.2\n[camera]\nkind = \"genicam\"\npixel_format = \"RGB8\"\n[manipulator]\nkind = \"none\"\n".to_owned(),
+            "pixel_size_um = 0.2\n[camera]\nkind = \"genicam\"\naddress = \"127.0.0.1\"\npixel_format = \"RGB8\"\n[manipulator]\nkind = \"none\"\n".to_owned(),
             "camera.pixel_format = \"RGB8\"",
         ),
     ] {
