@@ -10,10 +10,12 @@ use mm_rig::script::{MotionPlan, MotionScript};
 use mm_rig::{Camera, Focus, Manipulator, RigErrorKind};
 use serde::{Deserialize, Serialize};
 
+use crate::calibrate::field_of_view;
 use crate::config::{positive, ConfigError};
 use crate::event::{AbortCause, DeviceRole, Ending, Phase, ProgressUnit, TipState};
-use crate::follow::{DetectorKind, FollowStep, FollowerSpec, ToolKind};
+use crate::follow::{DetectorKind, FollowStep, FollowerSpec, TipFollower, ToolKind};
 use crate::metrics::{accuracy, AccuracyMetrics};
+use crate::moves::SEEK_SQUARE_SHARE_OF_VIEW;
 use crate::run::{Abort, Run};
 use crate::trace::{TraceRow, TrackRow};
 
@@ -77,9 +79,11 @@ pub struct TrackReport {
     pub detector: &'static str,
     /// The frame the tracker started on.
     pub found_at_frame: Option<u64>,
-    /// Frames processed.
+    /// Frames processed, the seek's included.
     pub frames: u64,
-    /// Frames before the tracker started.
+    /// Frames before tracking: the seek's (the motion cue with a manipulator: the tool makes
+    /// a small square until the tip is found, and goes back), or those before the detector
+    /// found the tip.
     pub frames_seeking: u64,
     /// Frames the tracker had lost the tip.
     pub frames_lost: u64,
@@ -171,8 +175,27 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
         template,
     )?;
     let fps = 1.0 / run.frame_interval_s();
+    let moving = config.motion.is_some() && info.has_manipulator;
+    if moving && config.detector == DetectorKind::MotionCue {
+        // The motion cue needs the tool to move: as `calibrate` does, a small square about
+        // where the tool is until the detector has found the tip, then back (`Run::seek`).
+        let (view_um, _) = field_of_view(run)?;
+        let view_min_um = view_um.width_um.min(view_um.height_um);
+        run.speed_um_per_s = view_min_um / 2.0;
+        let start = run.position()?;
+        run.set_phase(Phase::Seek);
+        run.seek(start, SEEK_SQUARE_SHARE_OF_VIEW * view_min_um)?;
+        report.frames_seeking = run.frames();
+        report.found_at_frame = run.follower().and_then(TipFollower::started_at_frame);
+        run.info(format!(
+            "{} found the tip at frame {} while seeking; tracking from frame {}",
+            report.detector,
+            report.found_at_frame.unwrap_or(run.frame.info.index),
+            run.frame.info.index + 1
+        ));
+    }
     let mut script = match &config.motion {
-        Some(plan) if info.has_manipulator => Some(MotionScript::new(*plan, run.position()?)),
+        Some(plan) if moving => Some(MotionScript::new(*plan, run.position()?)),
         _ => None,
     };
     run.set_phase(Phase::Tracking);
@@ -240,7 +263,7 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
         }
         run.emit(crate::event::Event::Trace(TraceRow::Track(row)));
         index += 1;
-        report.frames = index;
+        report.frames = run.frames();
         if index.is_multiple_of(PROGRESS_EVERY) {
             run.progress(index, config.frames.unwrap_or(index), ProgressUnit::Frames);
         }
