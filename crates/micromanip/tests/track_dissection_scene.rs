@@ -11,7 +11,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{micromanip, stderr, write};
+use common::{check_loop_time, micromanip, stderr, write};
 
 const SMALL: &str = "[camera]\nwidth_px = 640\nheight_px = 512\n";
 const SEEDS: [&str; 3] = ["21", "22", "23"];
@@ -40,6 +40,24 @@ fn check_tracked(folder: &Path, max_mean_px: f64) -> (f64, f64) {
         m["max_error_px"].as_f64().unwrap(),
     );
     assert!(mean <= max_mean_px, "{}: mean {mean} px (max {max})", r["source"]);
+    // A loop time on every row of the trace (the frames after a seek, or every frame of a
+    // recording).
+    let times = check_loop_time(folder, &r["loop_time"]);
+    let rows = std::fs::read_to_string(folder.join("trace.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert_eq!(times.len(), rows);
+    assert!(rows as u64 >= tracked, "{rows} rows, {tracked} tracked");
+    eprintln!(
+        "{}: loop time p50 {:.0} µs, p95 {:.0}, p99 {:.0}, max {:.0}",
+        r["source"],
+        r["loop_time"]["p50_us"].as_f64().unwrap(),
+        r["loop_time"]["p95_us"].as_f64().unwrap(),
+        r["loop_time"]["p99_us"].as_f64().unwrap(),
+        r["loop_time"]["max_us"].as_f64().unwrap()
+    );
     (mean, max)
 }
 

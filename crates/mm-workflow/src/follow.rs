@@ -7,8 +7,8 @@
 //! tracker's offset to the tip.
 //!
 //! At high magnification over a textured specimen (40x H&E tissue) the template would hold more
-//! tissue than needle, so there the tracker runs on the background-suppressed darkening image
-//! ([`Darkening`]) instead of the frame, and it restarts at the detection when two detections
+//! tissue than needle, so there the tracker follows a steel needle on the background-suppressed
+//! darkening image ([`Darkening`]) instead of the frame, and it restarts at the detection when two detections
 //! in a row disagree with it by more than [`RESTART_DISAGREEMENT_PX`] (the tissue tests in
 //! `mm-vision/tests/tracking_tissue.rs` measure this pipeline). For a cut, a second background
 //! learnt at the cutting focus alone takes over between [`TipFollower::relearn_background`]
@@ -133,7 +133,11 @@ pub struct FollowerSpec {
 
 impl FollowerSpec {
     /// The follower: background suppression at high magnification
-    /// ([`HIGH_MAGNIFICATION_MAX_UM_PER_PX`]) unless the detector is the template.
+    /// ([`HIGH_MAGNIFICATION_MAX_UM_PER_PX`]) for a steel needle, unless the detector is the
+    /// template. A glass pipette is tracked on the frame: it is no darker than what it covers
+    /// (bright lumen, dark rim), so its darkening `1 − G/B` keeps only part of it; on the
+    /// `pipette` scene (640x512, seeds 21–23) tracking on the frame gave 1.4–1.9 px mean error
+    /// against 1.8–2.3 px on the darkening (`docs/tracking.md`).
     pub fn build(&self, template: Option<&Frame>) -> Result<TipFollower> {
         let detector = self.detector.build(self.tool, self.um_per_px, template)?;
         let defaults = TrackerParams::default();
