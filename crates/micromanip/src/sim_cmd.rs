@@ -163,7 +163,8 @@ pub struct RecordOptions {
     pub settle_frames: u32,
     /// Start height change of the tip, µm.
     pub focus_offset_um: f64,
-    /// The focal plane and the tip this far above the specimen (default: [`start_above_specimen`]).
+    /// The focal plane and the tip this far above the specimen, µm (default: 1 µm on a tissue
+    /// section, [`TISSUE_PLANE_ABOVE_SPECIMEN_UM`]; elsewhere the scene's own start).
     pub plane_above_specimen_um: Option<f64>,
 }
 
