@@ -180,10 +180,11 @@ async fn stop_reaches_zero_velocity_latches_and_only_a_confirmed_reset_releases_
     for _ in 0..10 {
         client.json_where(|m| m["type"] == "status", 10.0).await;
     }
-    assert!(
-        (truth.tip_robot_now().x - x_stopped).abs() < 0.01,
-        "the tool moved while latched"
-    );
+    // Within 0.1 µm: stopping, the simulated manipulator settles onto its 0.05 µm step grid
+    // (0.0525 µm seen, with the mounting's scale error), sometimes a frame after the first
+    // still status. The refused jog would be 1 µm.
+    let drift = (truth.tip_robot_now().x - x_stopped).abs();
+    assert!(drift < 0.1, "the tool moved {drift} µm while latched");
 
     // A reset must be confirmed.
     client.send(json!({"cmd": "reset_stop"})).await;
