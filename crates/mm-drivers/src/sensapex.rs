@@ -996,20 +996,7 @@ impl Manipulator for Sensapex {
         }
         let here = self.position()?;
         let w = self.config.travel;
-        let mut t_max = f64::INFINITY;
-        for (p, d, lo, hi) in [
-            (here.x, velocity_um_per_s.x, w.min.x, w.max.x),
-            (here.y, velocity_um_per_s.y, w.min.y, w.max.y),
-            (here.z, velocity_um_per_s.z, w.min.z, w.max.z),
-        ] {
-            if d > 0.0 {
-                t_max = t_max.min((hi - p) / d);
-            } else if d < 0.0 {
-                t_max = t_max.min((lo - p) / d);
-            }
-        }
-        let t = if t_max.is_finite() { t_max.max(0.0) } else { 0.0 };
-        let end = w.clamp(here + velocity_um_per_s * t);
+        let end = w.exit_point(here, velocity_um_per_s);
         self.move_to(end, speed)
     }
 

@@ -3,7 +3,7 @@
 use mm_core::{Point3, Um, Vector3};
 
 use crate::error::{DeviceError, RigErrorKind};
-use crate::manipulator::{Command, Manipulator, ManipulatorStatus, MotionLimits, Workspace};
+use crate::manipulator::{Command, Manipulator, ManipulatorStatus, MotionLimits};
 
 /// What the guard changed in a command.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -192,25 +192,6 @@ impl<M: Manipulator> Guarded<M> {
     }
 }
 
-/// Farthest point reachable from `from` along `direction` inside `workspace` (`from` inside).
-fn exit_point(workspace: &Workspace, from: Point3<Um>, direction: Vector3<Um>) -> Point3<Um> {
-    let mut t_max = f64::INFINITY;
-    let axes = [
-        (from.x, direction.x, workspace.min.x, workspace.max.x),
-        (from.y, direction.y, workspace.min.y, workspace.max.y),
-        (from.z, direction.z, workspace.min.z, workspace.max.z),
-    ];
-    for (p, d, lo, hi) in axes {
-        if d > 0.0 {
-            t_max = t_max.min((hi - p) / d);
-        } else if d < 0.0 {
-            t_max = t_max.min((lo - p) / d);
-        }
-    }
-    let t = if t_max.is_finite() { t_max.max(0.0) } else { 0.0 };
-    workspace.clamp(from + direction * t)
-}
-
 impl<M: Manipulator> Manipulator for Guarded<M> {
     type Error = GuardError<M::Error>;
 
@@ -258,7 +239,7 @@ impl<M: Manipulator> Manipulator for Guarded<M> {
         let sent_speed = self.clamp_speed(speed)?;
         let position = self.position()?;
         let here = self.limits.workspace.clamp(position);
-        let stop_at = exit_point(&self.limits.workspace, here, velocity_um_per_s);
+        let stop_at = self.limits.workspace.exit_point(here, velocity_um_per_s);
         self.adjustments.push(Adjustment::VelocityBounded { stop_at });
         if stop_at.distance(&here) == 0.0 {
             return self.inner.stop().map_err(GuardError::Device);
@@ -284,6 +265,7 @@ impl<M: Manipulator> Manipulator for Guarded<M> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::manipulator::Workspace;
     use crate::recording::RecordingManipulator;
 
     fn limits() -> MotionLimits {

@@ -30,6 +30,26 @@ impl Workspace {
         )
     }
 
+    /// The farthest point reachable from `from` (inside) along `direction`: where a velocity
+    /// command must stop (`from` itself for a zero direction).
+    pub fn exit_point(&self, from: Point3<Um>, direction: Vector3<Um>) -> Point3<Um> {
+        let mut t_max = f64::INFINITY;
+        let axes = [
+            (from.x, direction.x, self.min.x, self.max.x),
+            (from.y, direction.y, self.min.y, self.max.y),
+            (from.z, direction.z, self.min.z, self.max.z),
+        ];
+        for (p, d, lo, hi) in axes {
+            if d > 0.0 {
+                t_max = t_max.min((hi - p) / d);
+            } else if d < 0.0 {
+                t_max = t_max.min((lo - p) / d);
+            }
+        }
+        let t = if t_max.is_finite() { t_max.max(0.0) } else { 0.0 };
+        self.clamp(from + direction * t)
+    }
+
     /// The overlap of two workspaces, or `None` when they are disjoint.
     pub fn intersect(&self, other: &Workspace) -> Option<Workspace> {
         let min = Point3::new(

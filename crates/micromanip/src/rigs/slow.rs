@@ -328,20 +328,7 @@ impl Manipulator for SlowSutter {
         // Towards the end of travel along the velocity (as the driver does for fast moves).
         let here = self.driver.status()?.position;
         let w = self.driver.limits().workspace;
-        let mut t_max = f64::INFINITY;
-        for (p, d, lo, hi) in [
-            (here.x, velocity_um_per_s.x, w.min.x, w.max.x),
-            (here.y, velocity_um_per_s.y, w.min.y, w.max.y),
-            (here.z, velocity_um_per_s.z, w.min.z, w.max.z),
-        ] {
-            if d > 0.0 {
-                t_max = t_max.min((hi - p) / d);
-            } else if d < 0.0 {
-                t_max = t_max.min((lo - p) / d);
-            }
-        }
-        let t = if t_max.is_finite() { t_max.max(0.0) } else { 0.0 };
-        let target = w.clamp(here + velocity_um_per_s * t);
+        let target = w.exit_point(here, velocity_um_per_s);
         if !target.is_finite() {
             // The driver names what is wrong.
             return self.driver.move_to(target, speed);
