@@ -1163,6 +1163,11 @@ pub enum DevicesCommand {
         /// How long to wait for answers, ms.
         #[arg(long, default_value_t = 300)]
         wait_ms: u64,
+        /// Also run Aravis's GenICam discovery: USB3 Vision cameras on the USB bus and GigE
+        /// Vision cameras by a broadcast on every network interface (builds with the `genicam`
+        /// feature). Off by default: micromanip sends no broadcast unless asked.
+        #[arg(long)]
+        discover_cameras: bool,
     },
     /// Connect to each device of a rig file without moving anything and print its model,
     /// firmware, position and image format.

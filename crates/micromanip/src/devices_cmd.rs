@@ -41,7 +41,8 @@ pub fn run(command: DevicesCommand) -> Result<()> {
             sensapex,
             rig,
             wait_ms,
-        } => list(&sensapex, rig.as_deref(), wait_ms),
+            discover_cameras,
+        } => list(&sensapex, rig.as_deref(), wait_ms, discover_cameras),
         DevicesCommand::Probe { rig } => probe(&rig),
         DevicesCommand::Jog {
             rig,
@@ -57,7 +58,7 @@ pub fn run(command: DevicesCommand) -> Result<()> {
     }
 }
 
-fn list(sensapex: &[String], rig: Option<&Path>, wait_ms: u64) -> Result<()> {
+fn list(sensapex: &[String], rig: Option<&Path>, wait_ms: u64, discover_cameras: bool) -> Result<()> {
     println!("serial ports:");
     // serialport scans /sys/class/tty without libudev (and would panic where it is missing).
     if Path::new("/sys/class/tty").is_dir() {
@@ -111,22 +112,46 @@ fn list(sensapex: &[String], rig: Option<&Path>, wait_ms: u64) -> Result<()> {
             }
         }
     }
-    list_genicam();
+    list_genicam(discover_cameras)?;
     Ok(())
 }
 
 #[cfg(feature = "genicam")]
-fn list_genicam() {
-    // Aravis finds GigE cameras by broadcasting on every interface: not done here.
-    println!(
-        "GenICam cameras: opened by address only (camera.address in the rig file; micromanip does not run \
-         Aravis's discovery, which broadcasts); `devices probe` checks one"
-    );
+fn list_genicam(discover: bool) -> Result<()> {
+    if !discover {
+        println!(
+            "GenICam cameras: not searched (--discover-cameras runs Aravis's discovery, which broadcasts \
+             on every network interface); a camera is opened by camera.address in the rig file, \
+             `devices probe` checks it"
+        );
+        return Ok(());
+    }
+    println!("GenICam cameras (Aravis discovery: USB3 Vision on the USB bus, GigE Vision by broadcast):");
+    let cameras = mm_drivers::genicam::discover_cameras()?;
+    if cameras.is_empty() {
+        println!("  none found");
+    }
+    for c in cameras {
+        let address = if c.address.is_empty() {
+            c.id.clone()
+        } else {
+            c.address.clone()
+        };
+        println!(
+            "  {} {} ({}): camera.address = \"{address}\"",
+            c.vendor, c.model, c.protocol
+        );
+    }
+    Ok(())
 }
 
 #[cfg(not(feature = "genicam"))]
-fn list_genicam() {
+fn list_genicam(discover: bool) -> Result<()> {
+    if discover {
+        bail!("--discover-cameras needs a micromanip built with GenICam support (--features genicam)");
+    }
     println!("GenICam cameras: this micromanip was built without GenICam support (--features genicam)");
+    Ok(())
 }
 
 fn open_rig(path: &Path) -> Result<(AnyRig, String)> {

@@ -116,6 +116,46 @@ impl DeviceError for GenicamError {
     }
 }
 
+/// A GenICam camera that Aravis's discovery found.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct DiscoveredCamera {
+    /// Aravis's device id (what `camera.address` may also be set to).
+    pub id: String,
+    /// Vendor name.
+    pub vendor: String,
+    /// Model name.
+    pub model: String,
+    /// `GigEVision` or `USB3Vision`.
+    pub protocol: String,
+    /// The camera's network address (GigE Vision), empty for USB.
+    pub address: String,
+}
+
+/// Discovery could not run.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot run Aravis's camera discovery: it may run once per process")]
+pub struct DiscoveryError;
+
+/// Lists the GenICam cameras Aravis finds: USB3 Vision by enumerating the USB bus, GigE Vision
+/// by a discovery **broadcast on every network interface**. Only on a user's explicit request
+/// (`devices list --discover-cameras`); cameras are opened by address otherwise, and no test
+/// calls this. Aravis's global state allows one call per process.
+pub fn discover_cameras() -> Result<Vec<DiscoveredCamera>, DiscoveryError> {
+    let aravis = aravis::Aravis::initialize().map_err(|_| DiscoveryError)?;
+    let text = |c: &std::ffi::CString| c.to_string_lossy().into_owned();
+    Ok(aravis
+        .get_device_list()
+        .iter()
+        .map(|d| DiscoveredCamera {
+            id: text(&d.id),
+            vendor: text(&d.vendor),
+            model: text(&d.model),
+            protocol: text(&d.protocol),
+            address: text(&d.address),
+        })
+        .collect())
+}
+
 /// How a buffer's samples become a frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Layout {
