@@ -73,7 +73,8 @@ pub enum Command {
     /// label PNG (0 = background), as Cellpose and StarDist do.
     Segment(SegmentArgs),
     /// Score a label image against true masks: JSON with ap50 (TP/(TP+FP+FN) at IoU 0.5),
-    /// precision, recall, mean_iou and the counts.
+    /// precision, recall, mean_iou and the counts, on stdout (writes no file). Two masks
+    /// without any object are refused (exit 1, "no objects in either mask: AP undefined").
     ScoreMasks(ScoreMasksArgs),
     /// Plan closed cutting paths around selected cells of a label image (dissection paper
     /// Algorithm 1): plan.json, paths.csv (px, and µm with --calib), refused.csv, overlay.png.
@@ -171,7 +172,8 @@ pub struct DeformArgs {
     /// Simulator scene: embryo.
     #[arg(long, value_enum)]
     pub sim: Option<EmbryoSceneArg>,
-    /// Folder of frames (PNG or TIFF, in name order) instead of the simulator.
+    /// Folder of frames (PNG, TIFF or JPEG, in name order, all of one size) instead of the
+    /// simulator.
     #[arg(long)]
     pub frames: Option<PathBuf>,
     /// CSV of pipette displacements, µm, one per frame (the last column; a header is
@@ -362,7 +364,7 @@ pub struct DissectArgs {
 /// `micromanip track ...`
 #[derive(Debug, Args)]
 pub struct TrackArgs {
-    /// A recorded or real sequence (PNG/TIFF frames); its truth.csv, if present, is the
+    /// A recorded or real sequence (PNG, TIFF or JPEG frames of one size); its truth.csv, if present, is the
     /// ground truth (as `sim record` writes it).
     #[arg(long, conflicts_with = "sim")]
     pub frames: Option<PathBuf>,

@@ -88,9 +88,21 @@ fn read_displacements(path: &Path) -> Result<Vec<f64>> {
         .from_path(path)
         .with_context(|| format!("cannot read {}", path.display()))?;
     let mut out = Vec::new();
+    let mut fields = None;
     for (i, record) in reader.records().enumerate() {
         let record = record.with_context(|| format!("cannot read {}", path.display()))?;
         let line = record.position().map_or(i as u64 + 1, csv::Position::line);
+        // Every row as wide as the first: with a field more, "the last column" would silently
+        // be another column.
+        match fields {
+            None => fields = Some(record.len()),
+            Some(n) if n != record.len() => bail!(
+                "{} line {line} has {} fields, but the first line has {n}",
+                path.display(),
+                record.len()
+            ),
+            Some(_) => {}
+        }
         let Some(last) = record.iter().next_back() else {
             continue;
         };
@@ -116,12 +128,12 @@ fn frame_paths(dir: &Path) -> Result<Vec<PathBuf>> {
         .filter(|p| {
             p.extension()
                 .and_then(|e| e.to_str())
-                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "tif" | "tiff"))
+                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "tif" | "tiff" | "jpg" | "jpeg"))
         })
         .collect();
     paths.sort();
     if paths.is_empty() {
-        bail!("no PNG or TIFF frames in {}", dir.display());
+        bail!("no PNG, TIFF or JPEG frames in {}", dir.display());
     }
     Ok(paths)
 }
@@ -168,6 +180,9 @@ fn open_source(args: &DeformArgs) -> Result<(Source, f64, String)> {
                 bail!("--frames needs --displacements CSV (one displacement in µm per frame, in name order)");
             };
             let paths = frame_paths(dir)?;
+            // Every frame's header now (sizes, formats), so a bad sequence is refused before
+            // the run folder is made.
+            ReplayCamera::open(dir)?;
             let displacements = read_displacements(dpath)?;
             if displacements.len() != paths.len() {
                 bail!(
@@ -582,6 +597,18 @@ pub fn run(args: &DeformArgs) -> Result<()> {
     }
     page.write(&out.join("report.html"))?;
     let (frames, measured_frames) = (rows.len(), measured.len());
+    if failure.is_none() && measured_frames == 0 {
+        // A run with no dimple angle has no result: its regression and plots are empty.
+        let reasons: Vec<String> = failures.iter().map(|(k, n)| format!("{k} ({n})")).collect();
+        failure = Some(format!(
+            "no frame measured: 0 of {frames} frames gave a dimple angle{}",
+            if reasons.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", reasons.join(", "))
+            }
+        ));
+    }
     let path = conclude(folder, failure)?;
     println!(
         "{frames} frames, {measured_frames} measured; wrote frames.csv, regression.md, report.json, report.html to {}",

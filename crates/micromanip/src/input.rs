@@ -6,13 +6,37 @@ use anyhow::{bail, Context, Result};
 use image::DynamicImage;
 use mm_core::{Frame, LabelImage, Pixels};
 
+/// Largest image read, pixels (as `mm_rig`'s replay camera).
+pub const MAX_IMAGE_PIXELS: u64 = mm_rig::replay::MAX_FRAME_PIXELS;
+
+/// Opens `path` and refuses, from its header alone, an image of more than
+/// [`MAX_IMAGE_PIXELS`], so a corrupt or huge file fails before it is decoded.
+fn open_checked(path: &Path, what: &str) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {
+    let open = || -> Result<_> {
+        image::ImageReader::open(path)
+            .with_context(|| format!("cannot open {what} {}", path.display()))?
+            .with_guessed_format()
+            .with_context(|| format!("cannot read {what} {}", path.display()))
+    };
+    let (w, h) = open()?
+        .into_dimensions()
+        .with_context(|| format!("cannot decode {what} {}", path.display()))?;
+    let pixels = u64::from(w) * u64::from(h);
+    if pixels > MAX_IMAGE_PIXELS {
+        bail!(
+            "{what} is {w}x{h} pixels ({:.0} Mpx), more than the {} Mpx limit: {}",
+            pixels as f64 / 1e6,
+            MAX_IMAGE_PIXELS / 1_000_000,
+            path.display()
+        );
+    }
+    open()
+}
+
 /// Reads a PNG, TIFF or JPEG file as a frame: 8-bit grey, 16-bit grey or 8-bit RGB (alpha is
 /// dropped; other pixel types are refused, naming the file).
 pub fn read_frame(path: &Path) -> Result<Frame> {
-    let image = image::ImageReader::open(path)
-        .with_context(|| format!("cannot open image {}", path.display()))?
-        .with_guessed_format()
-        .with_context(|| format!("cannot read image {}", path.display()))?
+    let image = open_checked(path, "image")?
         .decode()
         .with_context(|| format!("cannot decode image {}", path.display()))?;
     let (w, h) = (image.width(), image.height());
@@ -36,10 +60,7 @@ pub fn read_frame(path: &Path) -> Result<Frame> {
 /// single-channel PNG or TIFF, as Cellpose (`--save_png`/`--save_tif`) and StarDist write them.
 /// Colour, alpha or floating-point images are refused, naming the file: they are not labels.
 pub fn read_labels(path: &Path) -> Result<LabelImage> {
-    let image = image::ImageReader::open(path)
-        .with_context(|| format!("cannot open label image {}", path.display()))?
-        .with_guessed_format()
-        .with_context(|| format!("cannot read label image {}", path.display()))?
+    let image = open_checked(path, "label image")?
         .decode()
         .with_context(|| format!("cannot decode label image {}", path.display()))?;
     let (w, h) = (image.width(), image.height());

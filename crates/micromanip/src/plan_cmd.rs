@@ -16,7 +16,8 @@ use anyhow::{bail, Context, Result};
 use mm_calib::CalibrationFile;
 use mm_core::{Frame, Point2, Px};
 use mm_plan::{
-    plan, plan_manual, verify_plan, well_separated_cells, Plan, PlanError, PlanParams, Refusal, Selection,
+    mask_parts, plan, plan_manual, verify_plan, well_separated_cells, Plan, PlanError, PlanParams, Refusal,
+    RefusalReason, Selection,
 };
 use serde::{Deserialize, Serialize};
 use serde_json::json;
@@ -24,7 +25,13 @@ use serde_json::json;
 use crate::cli::PlanArgs;
 use crate::draw::Canvas;
 use crate::input::{check_labels_fit, read_frame, read_labels};
-use crate::output::{prepare_dir, write_png};
+use crate::output::write_png;
+use crate::run_folder::RunFolder;
+
+/// Relative disagreement between `--um-per-px` and the calibration's measured pixel size above
+/// which the two are refused as conflicting (a calibration measures the scale to well under
+/// this).
+const SCALE_AGREEMENT: f64 = 0.01;
 
 /// Colours the cuts cycle through on the overlay.
 const PATH_COLOURS: [[u8; 3]; 4] = [[230, 40, 40], [40, 200, 60], [40, 90, 230], [240, 170, 20]];
@@ -51,6 +58,34 @@ fn selection(args: &PlanArgs) -> Result<Option<Selection>> {
     Ok(args.all.then_some(Selection::All))
 }
 
+/// A planner parameter error named by the flags that set it: the planner's parameters are in
+/// pixels, derived from the µm flags and the pixel size.
+fn plan_flag_error(e: PlanError, args: &PlanArgs, um_per_px: f64) -> anyhow::Error {
+    let PlanError::InvalidParameter { name, value, .. } = &e else {
+        return anyhow::anyhow!("planning parameters: {e}");
+    };
+    let um = value * um_per_px;
+    match *name {
+        "margin_px" => anyhow::anyhow!(
+            "--needle-width-um {} plus --clearance-um {} is {um} µm ({value:.3} px at {um_per_px} µm/px); \
+             it must be above 0 and at most {:.1} µm (500 px)",
+            args.needle_width_um,
+            args.clearance_um,
+            500.0 * um_per_px
+        ),
+        // The control points are at least 1 px apart and at most twice the radius apart.
+        "min_turn_radius_px" | "control_spacing_px" => anyhow::anyhow!(
+            "--min-turn-radius-um {} is {:.3} px at {um_per_px} µm/px; it must be from {:.4} µm (0.5 px) to {:.1} µm \
+             (500 px)",
+            args.min_turn_radius_um,
+            args.min_turn_radius_um / um_per_px,
+            0.5 * um_per_px,
+            500.0 * um_per_px
+        ),
+        _ => anyhow::anyhow!("planning parameters: {e}"),
+    }
+}
+
 /// One clicked point of `--clicks`.
 #[derive(Debug, Deserialize)]
 struct Click {
@@ -62,8 +97,11 @@ struct Click {
 /// Reads `outline,x_px,y_px` rows (any column order, other columns ignored) into outlines by
 /// id, in first-appearance order.
 fn read_clicks(path: &Path) -> Result<Vec<(u32, Vec<Point2<Px>>)>> {
+    // Flexible, so a row with a field more or less than the header gets our message with its
+    // line number rather than the csv crate's; every row is checked against the header below.
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
+        .flexible(true)
         .from_path(path)
         .with_context(|| format!("cannot read {}", path.display()))?;
     let headers = reader
@@ -83,6 +121,15 @@ fn read_clicks(path: &Path) -> Result<Vec<(u32, Vec<Point2<Px>>)>> {
         let record = record.with_context(|| format!("cannot read {}", path.display()))?;
         let line = record.position().map_or(0, csv::Position::line);
         let bad = |what: &str| format!("line {line}: {what}: {}", path.display());
+        if record.len() != headers.len() {
+            bail!(
+                "line {line} has {} fields, but the header {:?} has {}: {}",
+                record.len(),
+                headers.iter().collect::<Vec<_>>().join(","),
+                headers.len(),
+                path.display()
+            );
+        }
         let click: Click = record
             .deserialize(Some(&headers))
             .map_err(|e| anyhow::anyhow!(bad(&e.to_string())))?;
@@ -146,9 +193,20 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         None => None,
     };
     let um_per_px = match (&calibration, args.um_per_px) {
+        (_, Some(u)) if !(u.is_finite() && u > 0.0) => bail!("--um-per-px must be a positive number, not {u}"),
+        (Some(c), Some(u)) => {
+            let measured = c.measured_um_per_px();
+            if (u - measured).abs() > SCALE_AGREEMENT * measured {
+                bail!(
+                    "--um-per-px {u} conflicts with the calibration's pixel size {measured:.4} µm/px \
+                     (measured_um_per_px in {}); give one of them",
+                    args.calib.as_ref().map_or(String::new(), |p| p.display().to_string())
+                );
+            }
+            measured
+        }
         (Some(c), None) => c.measured_um_per_px(),
-        (_, Some(u)) if u.is_finite() && u > 0.0 => u,
-        (_, Some(u)) => bail!("--um-per-px must be a positive number, not {u}"),
+        (None, Some(u)) => u,
         (None, None) => bail!("give --um-per-px (the image's pixel size) or --calib calib.toml"),
     };
     for (name, v) in [
@@ -165,14 +223,38 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         args.clearance_um / um_per_px,
         args.min_turn_radius_um / um_per_px,
     );
-    params.validate().context("planning parameters")?;
+    params
+        .validate()
+        .map_err(|e| plan_flag_error(e, args, um_per_px))?;
     let (mut selected, mut paths, mut refused, mut check) = (Vec::new(), Vec::new(), Vec::new(), None);
     if let Some(labels) = &labels {
         let selection = match selection(args)? {
             Some(s) => s,
             None => Selection::Cells(well_separated_cells(labels, &params)?),
         };
-        let masks_plan = plan(labels, &selection, &params, None)?;
+        // A label in several blobs is refused, not bridged: one path around all of them would
+        // cut through whatever lies between.
+        let parts: std::collections::BTreeMap<u32, usize> = mask_parts(labels).into_iter().collect();
+        let wanted: Vec<u32> = match &selection {
+            Selection::All => parts.keys().copied().collect(),
+            Selection::Cells(ids) => ids.clone(),
+        };
+        let (split, whole): (Vec<u32>, Vec<u32>) = wanted
+            .into_iter()
+            .partition(|id| parts.get(id).is_some_and(|&n| n > 1));
+        let selection = Selection::Cells(whole);
+        let mut masks_plan = plan(labels, &selection, &params, None)?;
+        for cell in split {
+            masks_plan.selected.push(cell);
+            masks_plan.refused.push(Refusal {
+                cell,
+                reason: RefusalReason::SplitIntoParts { parts: parts[&cell] },
+            });
+        }
+        masks_plan.selected.sort_unstable();
+        masks_plan.selected.dedup();
+        masks_plan.refused.sort_by_key(|r| r.cell);
+        masks_plan.refused.dedup_by_key(|r| r.cell);
         let masks_check = verify_plan(labels, &masks_plan);
         if !masks_check.passes(&masks_plan.params) {
             bail!("a planned path failed verification (a bug, please report it): {masks_check:?}");
@@ -193,11 +275,19 @@ pub fn run(args: &PlanArgs) -> Result<()> {
             Err(e) => return Err(e).with_context(|| format!("--clicks outline {id}")),
         }
     }
-    prepare_dir(&args.out, args.overwrite)?;
+    // Planning takes well under a second; the folder is made once the inputs are known good,
+    // so a refused input leaves nothing behind.
+    let inputs: Vec<&Path> = [Some(&args.image), args.masks.as_ref(), args.clicks.as_ref(), args.calib.as_ref()]
+        .into_iter()
+        .flatten()
+        .map(|p| p.as_path())
+        .collect();
+    let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
+    let out = folder.path().to_path_buf();
     let plan = Plan::assemble(params, (width, height), selected, paths, refused, None);
     let robot = calibration.as_ref().map(|c| plan.to_robot(&c.robot_from_image()));
 
-    let plan_path = args.out.join("plan.json");
+    let plan_path = out.join("plan.json");
     let document = json!({
         "image": args.image.display().to_string(),
         "masks": args.masks.as_ref().map(|p| p.display().to_string()),
@@ -212,7 +302,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     fs::write(&plan_path, serde_json::to_string_pretty(&document)?)
         .with_context(|| format!("cannot write {}", plan_path.display()))?;
 
-    let csv_path = args.out.join("paths.csv");
+    let csv_path = out.join("paths.csv");
     let cannot = |path: &Path| format!("cannot write {}", path.display());
     let mut csv = csv::Writer::from_path(&csv_path).with_context(|| cannot(&csv_path))?;
     for (order, cut) in plan.cuts.iter().enumerate() {
@@ -233,7 +323,7 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     }
     csv.flush().with_context(|| cannot(&csv_path))?;
 
-    let refused_path = args.out.join("refused.csv");
+    let refused_path = out.join("refused.csv");
     let mut refused = csv::Writer::from_path(&refused_path).with_context(|| cannot(&refused_path))?;
     // The header even when nothing was refused.
     refused
@@ -246,15 +336,16 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     }
     refused.flush().with_context(|| cannot(&refused_path))?;
 
-    write_png(&overlay(&image, &plan)?, &args.out.join("overlay.png"))?;
-    eprintln!(
+    write_png(&overlay(&image, &plan)?, &out.join("overlay.png"))?;
+    let out = folder.finish()?;
+    println!(
         "{} of {} selected cells planned ({} refused, reasons in refused.csv); travel {:.1} px; wrote plan.json, \
          paths.csv, refused.csv, overlay.png to {}",
         plan.cuts.len(),
         plan.selected.len(),
         plan.refused.len(),
         plan.travel_px,
-        args.out.display()
+        out.display()
     );
     Ok(())
 }

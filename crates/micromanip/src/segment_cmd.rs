@@ -51,7 +51,7 @@ pub fn run_segment(args: &SegmentArgs) -> Result<()> {
         .with_context(|| format!("segmenting {}", args.image.display()))?
         .relabelled_sequential();
     write_labels_png(&labels, &args.out)?;
-    eprintln!(
+    println!(
         "{} objects in {}x{}; wrote {}",
         labels.ids().len(),
         labels.width(),
@@ -65,6 +65,14 @@ pub fn run_segment(args: &SegmentArgs) -> Result<()> {
 pub fn run_score(args: &ScoreMasksArgs) -> Result<()> {
     let pred = read_labels(&args.pred)?;
     let truth = read_labels(&args.truth)?;
+    if pred.max_label() == 0 && truth.max_label() == 0 {
+        // TP/(TP+FP+FN) is 0/0: reporting 1.0 (or 0.0) would be a made-up score.
+        bail!(
+            "no objects in either mask: AP undefined (both {} and {} are all background 0)",
+            args.pred.display(),
+            args.truth.display()
+        );
+    }
     let score = score_masks(&pred, &truth)
         .with_context(|| format!("scoring {} against {}", args.pred.display(), args.truth.display()))?;
     println!("{}", serde_json::to_string(&score)?);

@@ -130,7 +130,7 @@ fn render(args: &SceneArgs, out: &Path, focus_offset_um: f64, overwrite: bool) -
     sim.camera().grab(&mut frame)?;
     write_png(&frame, out)?;
     let tip = sim.ground_truth().last_frame_tip().context("no frame rendered")?;
-    eprintln!(
+    println!(
         "wrote {} ({}x{} {}, {:.4} µm/px, tip at ({:.2}, {:.2}) px, {:.2} µm from focus)",
         out.display(),
         frame.width(),
@@ -289,7 +289,7 @@ pub fn record(args: &SceneArgs, options: &RecordOptions, out: &Path, overwrite: 
     let meta_path = out.join("truth.json");
     fs::write(&meta_path, serde_json::to_string_pretty(&meta)?)
         .with_context(|| format!("cannot write {}", meta_path.display()))?;
-    eprintln!(
+    println!(
         "wrote {} frames, truth.csv, truth.json and config.toml to {}",
         options.frames,
         out.display()

@@ -172,7 +172,7 @@ pub fn run(args: &TrackArgs) -> Result<()> {
     );
     if let Some(m) = &report.measured {
         println!(
-            "tracking error: mean {:.3} px ({:.3} µm), max {:.3} px; orthogonal {:.3} px; within 5 px {:.1} %",
+            "tracking accuracy against the truth: mean distance {:.3} px ({:.3} µm), max {:.3} px; orthogonal {:.3} px; within 5 px {:.1} %",
             m.mean_error_px,
             m.mean_error_um,
             m.max_error_px,

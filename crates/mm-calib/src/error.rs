@@ -180,6 +180,14 @@ pub enum FieldProblem {
         /// What is allowed.
         reason: &'static str,
     },
+    /// An array has the wrong number of entries (e.g. a 3x3 matrix where 2x2 is expected).
+    #[error("is {found}, but {expected} is expected")]
+    WrongShape {
+        /// The shape read, e.g. `3x3`.
+        found: String,
+        /// The shape required, e.g. `a 2x2 matrix [[a, b], [c, d]]`.
+        expected: &'static str,
+    },
     /// A field disagrees with another.
     #[error("is inconsistent: {detail}")]
     Inconsistent {

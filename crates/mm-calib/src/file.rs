@@ -117,8 +117,10 @@ struct Repr {
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct AffineRepr {
-    matrix: Option<[[f64; 2]; 2]>,
-    translation: Option<[f64; 2]>,
+    // Read as vectors, not arrays: serde's fixed-size arrays take the first entries of a longer
+    // TOML array and drop the rest, so a 3x3 matrix would be silently truncated to 2x2.
+    matrix: Option<Vec<Vec<f64>>>,
+    translation: Option<Vec<f64>>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -144,8 +146,8 @@ struct ValidationRepr {
 impl<To: mm_core::Space, Src: mm_core::Space> From<&Affine2<To, Src>> for AffineRepr {
     fn from(a: &Affine2<To, Src>) -> Self {
         Self {
-            matrix: Some(a.matrix),
-            translation: Some([a.translation.x, a.translation.y]),
+            matrix: Some(a.matrix.iter().map(|row| row.to_vec()).collect()),
+            translation: Some(vec![a.translation.x, a.translation.y]),
         }
     }
 }
@@ -231,12 +233,39 @@ impl Checker<'_> {
     ) -> Result<Affine2<To, Src>, CalibError> {
         let repr = self.present(field, value)?;
         let matrix_field = format!("{field}.matrix");
-        let matrix = self.present(&matrix_field, repr.matrix)?;
+        let rows = self.present(&matrix_field, repr.matrix)?;
+        let matrix = match rows.as_slice() {
+            [a, b] if a.len() == 2 && b.len() == 2 => [[a[0], a[1]], [b[0], b[1]]],
+            _ => {
+                let columns: Vec<String> = rows.iter().map(|r| r.len().to_string()).collect();
+                let found = match columns.first() {
+                    Some(first) if columns.iter().all(|c| c == first) => format!("{}x{first}", rows.len()),
+                    Some(_) => format!("{} rows of {} entries", rows.len(), columns.join(", ")),
+                    None => "empty".to_owned(),
+                };
+                return self.fail(
+                    matrix_field,
+                    FieldProblem::WrongShape {
+                        found,
+                        expected: "a 2x2 matrix [[a, b], [c, d]]",
+                    },
+                );
+            }
+        };
         if let Some(&bad) = matrix.iter().flatten().find(|v| !v.is_finite()) {
             return self.fail(matrix_field, FieldProblem::NotFinite { value: bad });
         }
         let translation_field = format!("{field}.translation");
         let t = self.present(&translation_field, repr.translation)?;
+        if t.len() != 2 {
+            return self.fail(
+                translation_field,
+                FieldProblem::WrongShape {
+                    found: format!("{} entries", t.len()),
+                    expected: "a vector of 2, [x, y]",
+                },
+            );
+        }
         if let Some(&bad) = t.iter().find(|v| !v.is_finite()) {
             return self.fail(translation_field, FieldProblem::NotFinite { value: bad });
         }
@@ -703,6 +732,24 @@ mod tests {
             message,
             "image_from_robot.matrix is singular (determinant 0e0): calib.toml"
         );
+    }
+
+    #[test]
+    fn a_matrix_of_the_wrong_shape_is_named_not_truncated() {
+        let (field, _, message) = field_error(load_edited(|t| {
+            let m = toml::Value::try_from([[0.2, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 1.0]]).unwrap();
+            sub(t, "robot_from_image").insert("matrix".into(), m);
+        }));
+        assert_eq!(field, "robot_from_image.matrix");
+        assert_eq!(
+            message,
+            "robot_from_image.matrix is 3x3, but a 2x2 matrix [[a, b], [c, d]] is expected: calib.toml"
+        );
+        let (field, _, _) = field_error(load_edited(|t| {
+            let v = toml::Value::try_from([1.0, 2.0, 3.0]).unwrap();
+            sub(t, "image_from_robot").insert("translation".into(), v);
+        }));
+        assert_eq!(field, "image_from_robot.translation");
     }
 
     #[test]

@@ -50,12 +50,27 @@ pub enum PlanError {
         y: f64,
     },
     /// The manual outline encloses (almost) no area: the points are collinear or coincide.
-    #[error("the manual outline encloses {area_px2} px², less than {min_area_px2} px²")]
+    #[error(
+        "the manual outline encloses almost no area ({area_px2:.2} px², less than {min_area_px2} px²): its \
+         points lie on one line or coincide"
+    )]
     DegenerateOutline {
         /// Area enclosed by the interpolated outline.
         area_px2: f64,
         /// Smallest area accepted.
         min_area_px2: f64,
+    },
+    /// The clicked outline crosses itself (a figure of eight): it has no inside to cut around.
+    #[error(
+        "the outline crosses itself (its edge from point {first} to the next crosses the one from point \
+         {second}, counting its points from 1); click the points in order around the cell"
+    )]
+    SelfCrossingOutline {
+        /// Position (from 1) of the first point of one crossing edge, among the outline's
+        /// distinct points.
+        first: usize,
+        /// Position (from 1) of the first point of the other.
+        second: usize,
     },
     /// A clicked point lies outside the view (clicks are made on the displayed image).
     #[error("manual outline point {index} ({x}, {y}) lies outside the {width}x{height} view")]

@@ -107,6 +107,7 @@ pub mod verify;
 
 pub use error::PlanError;
 pub use manual::{manual_outline_labels, plan_manual};
+pub use offset::mask_parts;
 pub use order::{cut_order, travel_length, Step, Transit};
 pub use params::PlanParams;
 pub use path::{path_from_outline, CellPath, PathSource};

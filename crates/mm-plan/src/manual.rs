@@ -16,6 +16,26 @@ use crate::params::PlanParams;
 use crate::path::{CellPath, PathSource};
 use crate::planner::{plan, Selection};
 use crate::smooth::ClosedBSpline;
+use crate::verify::segments_cross;
+
+/// The first pair of non-adjacent edges of the closed polygon `points` that cross, as the
+/// indices of their first points.
+fn first_crossing(points: &[Point2<Px>]) -> Option<(usize, usize)> {
+    let n = points.len();
+    let edge = |i: usize| (points[i], points[(i + 1) % n]);
+    for i in 0..n {
+        for j in i + 2..n {
+            if i == 0 && j == n - 1 {
+                continue; // adjacent through the closing edge
+            }
+            let ((a, b), (c, d)) = (edge(i), edge(j));
+            if segments_cross(a, b, c, d) {
+                return Some((i, j));
+            }
+        }
+    }
+    None
+}
 
 /// Fewest distinct clicks that outline a cell.
 pub const MIN_MANUAL_POINTS: usize = 3;
@@ -77,6 +97,12 @@ pub fn manual_outline_labels(
         return Err(PlanError::TooFewPoints {
             count: distinct.len(),
             min: MIN_MANUAL_POINTS,
+        });
+    }
+    if let Some((first, second)) = first_crossing(&distinct) {
+        return Err(PlanError::SelfCrossingOutline {
+            first: first + 1,
+            second: second + 1,
         });
     }
     if distinct.len() < ClosedBSpline::MIN_CONTROL_POINTS {

@@ -370,6 +370,23 @@ fn bridge_sites(pixels: &[(i64, i64)], grid: &Grid) -> Vec<usize> {
     out
 }
 
+/// The number of 8-connected pieces of each label of `labels` (background 0 left out),
+/// ascending by label: a label with more than one is split ([`RefusalReason::SplitIntoParts`]).
+pub fn mask_parts(labels: &mm_core::LabelImage) -> Vec<(u32, usize)> {
+    let mut pixels: std::collections::BTreeMap<u32, Vec<(i64, i64)>> = std::collections::BTreeMap::new();
+    let width = labels.width() as usize;
+    for (index, &label) in labels.as_slice().iter().enumerate() {
+        if label != 0 {
+            let (x, y) = (index % width, index / width);
+            pixels.entry(label).or_default().push((x as i64, y as i64));
+        }
+    }
+    pixels
+        .into_iter()
+        .map(|(label, pixels)| (label, pieces(&pixels).len()))
+        .collect()
+}
+
 /// The 8-connected pieces of a pixel set.
 fn pieces(pixels: &[(i64, i64)]) -> Vec<Vec<(i64, i64)>> {
     let Some(&(first_x, first_y)) = pixels.first() else {

@@ -116,6 +116,14 @@ pub enum RefusalReason {
     /// No closed outline could be formed (the offset region vanished); not expected for a
     /// valid mask, reported rather than dropped.
     NoOutline,
+    /// The label's pixels form several separate (8-connected) blobs: one path around all of
+    /// them would cut through whatever lies between, so the label is refused rather than
+    /// bridged (relabel the blobs, or fix the segmentation). Checked by callers that plan a
+    /// user's label image ([`crate::mask_parts`]).
+    SplitIntoParts {
+        /// Separate blobs of the label.
+        parts: usize,
+    },
 }
 
 impl fmt::Display for RefusalReason {
@@ -198,6 +206,11 @@ impl fmt::Display for RefusalReason {
                  the {separation_px} px separation"
             ),
             Self::NoOutline => write!(f, "no closed outline could be formed"),
+            Self::SplitIntoParts { parts } => write!(
+                f,
+                "the mask is split into {parts} parts (separate blobs with one label); relabel \
+                 them or fix the segmentation"
+            ),
         }
     }
 }

@@ -602,7 +602,7 @@ fn self_crossings(polygon: &[Point2<Px>]) -> usize {
     crossings
 }
 
-fn segments_cross(a: Point2<Px>, b: Point2<Px>, c: Point2<Px>, d: Point2<Px>) -> bool {
+pub(crate) fn segments_cross(a: Point2<Px>, b: Point2<Px>, c: Point2<Px>, d: Point2<Px>) -> bool {
     let side = |p: Point2<Px>, q: Point2<Px>, r: Point2<Px>| (q - p).cross(&(r - p));
     let (d1, d2) = (side(c, d, a), side(c, d, b));
     let (d3, d4) = (side(a, b, c), side(a, b, d));

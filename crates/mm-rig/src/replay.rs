@@ -1,10 +1,12 @@
 //! A camera that plays back a folder of recorded frames.
 //!
-//! [`ReplayCamera`] lists the `.png`, `.tif` and `.tiff` files of one folder (not its
+//! [`ReplayCamera`] lists the `.png`, `.tif`, `.tiff`, `.jpg` and `.jpeg` files of one folder (not its
 //! sub-folders; other files such as `truth.csv` or `config.toml` are ignored), sorts them in
 //! natural name order (`frame_2` before `frame_10`) and delivers one file per
 //! [`Camera::grab`]. The first frame fixes the format: every later frame must have the same
-//! size and pixel format.
+//! size and pixel format; [`ReplayCamera::open`] reads every file's header, so a frame of
+//! another size is refused, naming it, before the first grab. A header larger than
+//! [`MAX_FRAME_PIXELS`] is refused before decoding.
 //!
 //! | File pixels                  | Frame pixels                  |
 //! |------------------------------|-------------------------------|
@@ -54,7 +56,11 @@ use crate::error::{RigError, RigErrorKind};
 const DEFAULT_FPS: f64 = 30.0;
 
 /// File extensions read, compared without regard to case.
-pub(crate) const FRAME_EXTENSIONS: [&str; 3] = ["png", "tif", "tiff"];
+pub(crate) const FRAME_EXTENSIONS: [&str; 5] = ["png", "tif", "tiff", "jpg", "jpeg"];
+
+/// Largest frame decoded, pixels (100 Mpx: a 10k x 10k image, far beyond a microscope camera;
+/// a larger header is a corrupt or hostile file that would exhaust memory).
+pub const MAX_FRAME_PIXELS: u64 = 100_000_000;
 
 /// A [`Camera`] that plays a folder of PNG/TIFF frames in natural name order.
 ///
@@ -148,6 +154,20 @@ impl ReplayCamera {
             passes: 0,
             scratch: Vec::new(),
         };
+        // Every header now, so a sequence of mixed sizes is refused before any work.
+        for path in &camera.paths[1..] {
+            let decoder = open_decoder(path)?;
+            let (w, h) = decoder.dimensions();
+            if (w, h) != (width, height) {
+                return Err(RigError::SizeMismatch {
+                    width: w,
+                    height: h,
+                    expected_width: width,
+                    expected_height: height,
+                    path: path.clone(),
+                });
+            }
+        }
         // Decode the whole first frame, not just its header, so a truncated file fails here
         // rather than on the first grab.
         let mut probe = Frame::new(width, height, pixel_format).map_err(|e| RigError::UnreadableFrame {
@@ -503,7 +523,7 @@ pub(crate) fn open_decoder(path: &Path) -> Result<impl ImageDecoder, RigError> {
     let reader = ImageReader::open(path)
         .and_then(ImageReader::with_guessed_format)
         .map_err(|e| unreadable(e.to_string()))?;
-    reader.into_decoder().map_err(|e| match e {
+    let decoder = reader.into_decoder().map_err(|e| match e {
         ImageError::Unsupported(unsupported) => match unsupported.kind() {
             UnsupportedErrorKind::Color(color) => RigError::UnsupportedPixels {
                 color: format!("{color:?}"),
@@ -512,7 +532,17 @@ pub(crate) fn open_decoder(path: &Path) -> Result<impl ImageDecoder, RigError> {
             _ => unreadable(unsupported.to_string()),
         },
         other => unreadable(other.to_string()),
-    })
+    })?;
+    let (width, height) = decoder.dimensions();
+    let pixels = u64::from(width) * u64::from(height);
+    if pixels > MAX_FRAME_PIXELS {
+        return Err(unreadable(format!(
+            "the image is {width}x{height} pixels ({:.0} Mpx), more than the {} Mpx limit",
+            pixels as f64 / 1e6,
+            MAX_FRAME_PIXELS / 1_000_000
+        )));
+    }
+    Ok(decoder)
 }
 
 /// The frame format a decoder's output maps to (alpha is dropped).

@@ -99,6 +99,7 @@ pub fn kind(reason: &RefusalReason) -> &'static str {
         RefusalReason::SelfIntersecting { .. } => "SelfIntersecting",
         RefusalReason::TooCloseToPath { .. } => "TooCloseToPath",
         RefusalReason::NoOutline => "NoOutline",
+        RefusalReason::SplitIntoParts { .. } => "SplitIntoParts",
     }
 }
 
