@@ -730,7 +730,7 @@ pub enum SimCommand {
         /// Output folder (must not exist, or be empty, unless --overwrite).
         #[arg(long)]
         out: PathBuf,
-        /// Write into a non-empty folder, replacing files of the same names.
+        /// Replace an existing output folder whole (only once the new recording is complete).
         #[arg(long)]
         overwrite: bool,
     },

@@ -8,28 +8,6 @@ use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder};
 use mm_core::{Frame, LabelImage, Pixels};
 
-/// Makes `dir` ready for output: creates it, or accepts it when empty (or when `overwrite`).
-pub fn prepare_dir(dir: &Path, overwrite: bool) -> Result<()> {
-    if dir.exists() {
-        if !dir.is_dir() {
-            bail!("output exists and is not a folder: {}", dir.display());
-        }
-        let non_empty = fs::read_dir(dir)
-            .with_context(|| format!("cannot list {}", dir.display()))?
-            .next()
-            .is_some();
-        if non_empty && !overwrite {
-            bail!(
-                "output folder is not empty (pass --overwrite to write into it anyway): {}",
-                dir.display()
-            );
-        }
-    } else {
-        fs::create_dir_all(dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
-    }
-    Ok(())
-}
-
 /// Refuses to replace an existing file unless `overwrite`.
 pub fn check_file(path: &Path, overwrite: bool) -> Result<()> {
     if path.exists() && !overwrite {
@@ -40,6 +18,21 @@ pub fn check_file(path: &Path, overwrite: bool) -> Result<()> {
     }
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         fs::create_dir_all(parent).with_context(|| format!("cannot create folder {}", parent.display()))?;
+    }
+    Ok(())
+}
+
+/// Refuses an output file that is one of `inputs` (with `--overwrite` it would replace it).
+pub fn check_not_input(out: &Path, inputs: &[&Path]) -> Result<()> {
+    let canonical = |p: &Path| fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
+    let out_canonical = canonical(out);
+    for input in inputs {
+        if canonical(input) == out_canonical {
+            bail!(
+                "--out is an input of the command ({}); choose another output file",
+                input.display()
+            );
+        }
     }
     Ok(())
 }

@@ -8,7 +8,7 @@ use mm_vision::segment::{
 
 use crate::cli::{ScoreMasksArgs, SegmentArgs, TargetArg};
 use crate::input::{read_frame, read_labels};
-use crate::output::{check_file, write_labels_png};
+use crate::output::{check_file, check_not_input, write_labels_png};
 
 /// The segmenter's parameters from the command line.
 fn params(args: &SegmentArgs) -> Result<SegmentParams> {
@@ -45,6 +45,7 @@ fn params(args: &SegmentArgs) -> Result<SegmentParams> {
 /// Runs `segment`.
 pub fn run_segment(args: &SegmentArgs) -> Result<()> {
     let params = params(args)?;
+    check_not_input(&args.out, &[&args.image])?;
     check_file(&args.out, args.overwrite)?;
     let frame = read_frame(&args.image)?;
     let labels = segment(&frame, &params)

@@ -11,7 +11,8 @@ use mm_sim::motions::{MotionKind, MotionPlan, MotionScript};
 use mm_sim::{Scene, SimConfig, Simulator};
 
 use crate::cli::{ConfigSceneArg, SceneArg, SceneArgs, SimCommand};
-use crate::output::{check_file, prepare_dir, write_labels_png, write_png};
+use crate::output::{check_file, check_not_input, write_labels_png, write_png};
+use crate::run_folder::RunFolder;
 
 /// Share of the smaller side of the view a default motion spans.
 const DEFAULT_MOTION_SHARE_OF_VIEW: f64 = 0.4;
@@ -124,6 +125,7 @@ fn render(args: &SceneArgs, out: &Path, focus_offset_um: f64, overwrite: bool) -
     let (_, mut config) = load_config(args)?;
     config.manipulator.start_focus_offset_um += focus_offset_um;
     config.validate().context("--focus-offset-um")?;
+    check_not_input(out, &args.config.iter().map(|p| p.as_path()).collect::<Vec<_>>())?;
     check_file(out, overwrite)?;
     let sim = Simulator::new(config, args.seed)?;
     let mut frame = Frame::new(1, 1, PixelFormat::Gray8)?;
@@ -175,7 +177,7 @@ pub(crate) fn positive(name: &str, value: Option<f64>) -> Result<Option<f64>> {
 pub const MAX_RECORD_FRAMES: u64 = 108_000;
 
 /// Records a sequence into `out`.
-pub fn record(args: &SceneArgs, options: &RecordOptions, out: &Path, overwrite: bool) -> Result<()> {
+pub fn record(args: &SceneArgs, options: &RecordOptions, out_arg: &Path, overwrite: bool) -> Result<()> {
     if options.frames == 0 {
         bail!("--frames must be at least 1");
     }
@@ -200,7 +202,11 @@ pub fn record(args: &SceneArgs, options: &RecordOptions, out: &Path, overwrite: 
     let (scene, mut config) = load_config(args)?;
     config.manipulator.start_focus_offset_um += options.focus_offset_um;
     config.validate().context("--focus-offset-um")?;
-    prepare_dir(out, overwrite)?;
+    // Written atomically like a workflow's run folder: a recording that fails half way is
+    // marked FAILED, --overwrite replaces the whole folder, --out may not hold --config.
+    let inputs: Vec<&Path> = args.config.iter().map(|p| p.as_path()).collect();
+    let folder = RunFolder::create(out_arg, overwrite, &inputs)?;
+    let out = folder.path();
 
     let view_um = config.um_per_px() * config.camera.width_px.min(config.camera.height_px) as f64;
     let size_um = size_um.unwrap_or(DEFAULT_MOTION_SHARE_OF_VIEW * view_um);
@@ -289,6 +295,7 @@ pub fn record(args: &SceneArgs, options: &RecordOptions, out: &Path, overwrite: 
     let meta_path = out.join("truth.json");
     fs::write(&meta_path, serde_json::to_string_pretty(&meta)?)
         .with_context(|| format!("cannot write {}", meta_path.display()))?;
+    let out = folder.finish()?;
     println!(
         "wrote {} frames, truth.csv, truth.json and config.toml to {}",
         options.frames,

@@ -80,6 +80,13 @@ pub fn run(args: &TrackArgs) -> Result<()> {
                 .ok()
                 .and_then(|t| serde_json::from_str(&t).ok());
             let recorded_fps = meta.as_ref().and_then(|m| m["fps"].as_f64());
+            if let Some(v) = recorded_fps.filter(|v| !(v.is_finite() && *v > 0.0)) {
+                bail!(
+                    "fps {v} is not a frame rate (it must be above 0; fix the file or remove the key \
+                     and give --fps): {}",
+                    dir.join("truth.json").display()
+                );
+            }
             let fps = match (recorded_fps, args.fps) {
                 (Some(recorded), Some(given)) if recorded != given => bail!(
                     "--fps {given}: {} records {recorded} frames/s; drop --fps",
@@ -89,7 +96,7 @@ pub fn run(args: &TrackArgs) -> Result<()> {
                 (None, given) => given.unwrap_or(DEFAULT_REPLAY_FPS),
             };
             let um_per_px = meta.as_ref().and_then(|m| m["um_per_px"].as_f64());
-            let camera = ReplayCamera::open(dir)?.with_fps(fps).context("--fps")?;
+            let camera = ReplayCamera::open(dir)?.with_fps(fps)?;
             let truth_csv = dir.join("truth.csv");
             let truth = if truth_csv.exists() {
                 Some(read_truth_csv(&truth_csv)?)

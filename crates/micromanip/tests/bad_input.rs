@@ -395,3 +395,41 @@ fn results_go_to_stdout_and_progress_to_stderr() {
     assert!(stdout(&o).contains("tracked"), "stdout: {}", stdout(&o));
     assert!(!stderr(&o).contains("error"), "a successful track wrote 'error' to stderr: {}", stderr(&o));
 }
+
+#[test]
+fn an_output_file_may_not_be_its_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let (image, _) = plan_input(dir.path());
+    let before = fs::read(&image).unwrap();
+    let o = micromanip(&["segment", "--image", s(&image), "--out", s(&image), "--overwrite"]);
+    assert_refused(&o, &["--out is an input", "image.png"]);
+    assert_eq!(fs::read(&image).unwrap(), before, "the input was replaced");
+    let config = write(dir.path(), "sim.toml", "");
+    let o = micromanip(&["sim", "render", "--config", &config, "--out", &config, "--overwrite"]);
+    assert_refused(&o, &["--out is an input", "sim.toml"]);
+    assert_eq!(fs::read_to_string(&config).unwrap(), "");
+}
+
+#[test]
+fn overwrite_replaces_the_whole_run_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let frames = dir.path().join("frames");
+    let o = micromanip(&[
+        "sim", "record", "--scene", "dfts", "--frames", "30", "--out", s(&frames),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Without truth.csv the run writes no metrics.json: an old one must not survive.
+    fs::remove_file(frames.join("truth.csv")).unwrap();
+    let out = dir.path().join("run");
+    fs::create_dir(&out).unwrap();
+    fs::write(out.join("metrics.json"), "{\"stale\": true}").unwrap();
+    fs::write(out.join("success.svg"), "<svg/>").unwrap();
+    let o = micromanip(&["track", "--frames", s(&frames), "--out", s(&out)]);
+    assert_refused(&o, &["not empty", "--overwrite"]);
+    assert!(out.join("metrics.json").exists(), "refused, yet the old run was touched");
+    let o = micromanip(&["track", "--frames", s(&frames), "--out", s(&out), "--overwrite"]);
+    assert!(out.join("trace.csv").exists(), "{}", stderr(&o));
+    assert!(!out.join("metrics.json").exists(), "stale metrics.json kept beside the new trace");
+    assert!(!out.join("success.svg").exists(), "stale success.svg kept");
+    assert_only(dir.path(), &["frames", "run"]);
+}

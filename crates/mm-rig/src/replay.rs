@@ -186,9 +186,9 @@ impl ReplayCamera {
     pub fn with_fps(mut self, fps: f64) -> Result<Self, RigError> {
         if !(fps.is_finite() && fps > 0.0) {
             return Err(RigError::InvalidCommand {
-                command: format!("with_fps({fps})"),
+                command: format!("frame rate {fps} frames/s"),
                 reason: format!(
-                    "frames per second must be finite and positive, for {}",
+                    "a replay's frame rate must be above 0, for {}",
                     self.folder.display()
                 ),
             });
