@@ -79,7 +79,9 @@ enum Source {
     },
 }
 
-fn read_displacements(path: &Path) -> Result<Vec<f64>> {
+/// Reads `--displacements`: one displacement in µm per row, the last column; a header is
+/// skipped, every row must be as wide as the first.
+pub fn read_displacements(path: &Path) -> Result<Vec<f64>> {
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
@@ -126,9 +128,12 @@ fn frame_paths(dir: &Path) -> Result<Vec<PathBuf>> {
         .with_context(|| format!("cannot read the frame folder {}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
-            p.extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "tif" | "tiff" | "jpg" | "jpeg"))
+            p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                matches!(
+                    e.to_ascii_lowercase().as_str(),
+                    "png" | "tif" | "tiff" | "jpg" | "jpeg"
+                )
+            })
         })
         .collect();
     paths.sort();

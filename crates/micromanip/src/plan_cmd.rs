@@ -96,7 +96,7 @@ struct Click {
 
 /// Reads `outline,x_px,y_px` rows (any column order, other columns ignored) into outlines by
 /// id, in first-appearance order.
-fn read_clicks(path: &Path) -> Result<Vec<(u32, Vec<Point2<Px>>)>> {
+pub fn read_clicks(path: &Path) -> Result<Vec<(u32, Vec<Point2<Px>>)>> {
     // Flexible, so a row with a field more or less than the header gets our message with its
     // line number rather than the csv crate's; every row is checked against the header below.
     let mut reader = csv::ReaderBuilder::new()
@@ -193,14 +193,18 @@ pub fn run(args: &PlanArgs) -> Result<()> {
         None => None,
     };
     let um_per_px = match (&calibration, args.um_per_px) {
-        (_, Some(u)) if !(u.is_finite() && u > 0.0) => bail!("--um-per-px must be a positive number, not {u}"),
+        (_, Some(u)) if !(u.is_finite() && u > 0.0) => {
+            bail!("--um-per-px must be a positive number, not {u}")
+        }
         (Some(c), Some(u)) => {
             let measured = c.measured_um_per_px();
             if (u - measured).abs() > SCALE_AGREEMENT * measured {
                 bail!(
                     "--um-per-px {u} conflicts with the calibration's pixel size {measured:.4} µm/px \
                      (measured_um_per_px in {}); give one of them",
-                    args.calib.as_ref().map_or(String::new(), |p| p.display().to_string())
+                    args.calib
+                        .as_ref()
+                        .map_or(String::new(), |p| p.display().to_string())
                 );
             }
             measured
@@ -277,11 +281,16 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     }
     // Planning takes well under a second; the folder is made once the inputs are known good,
     // so a refused input leaves nothing behind.
-    let inputs: Vec<&Path> = [Some(&args.image), args.masks.as_ref(), args.clicks.as_ref(), args.calib.as_ref()]
-        .into_iter()
-        .flatten()
-        .map(|p| p.as_path())
-        .collect();
+    let inputs: Vec<&Path> = [
+        Some(&args.image),
+        args.masks.as_ref(),
+        args.clicks.as_ref(),
+        args.calib.as_ref(),
+    ]
+    .into_iter()
+    .flatten()
+    .map(|p| p.as_path())
+    .collect();
     let folder = RunFolder::create(&args.out, args.overwrite, &inputs)?;
     let out = folder.path().to_path_buf();
     let plan = Plan::assemble(params, (width, height), selected, paths, refused, None);

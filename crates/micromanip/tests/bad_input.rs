@@ -45,9 +45,11 @@ fn grey_png(path: &Path, width: u32, height: u32, value: impl Fn(u32, u32) -> u8
 }
 
 fn labels_png(path: &Path, width: u32, height: u32, label: impl Fn(u32, u32) -> u16) {
-    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(width, height, |x, y| image::Luma([label(x, y)]))
-        .save(path)
-        .unwrap();
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(width, height, |x, y| {
+        image::Luma([label(x, y)])
+    })
+    .save(path)
+    .unwrap();
 }
 
 #[test]
@@ -58,9 +60,15 @@ fn score_masks_on_two_empty_masks_is_undefined_not_perfect() {
     labels_png(&truth, 16, 16, |_, _| 0);
     let o = micromanip(&["score-masks", "--pred", s(&pred), "--truth", s(&truth)]);
     assert_refused(&o, &["no objects in either mask: AP undefined", "pred.png"]);
-    assert!(!stdout(&o).contains("ap50"), "a score was printed: {}", stdout(&o));
+    assert!(
+        !stdout(&o).contains("ap50"),
+        "a score was printed: {}",
+        stdout(&o)
+    );
     // One object on either side is a defined score (0: nothing matched).
-    labels_png(&truth, 16, 16, |x, y| u16::from((4..8).contains(&x) && (4..8).contains(&y)));
+    labels_png(&truth, 16, 16, |x, y| {
+        u16::from((4..8).contains(&x) && (4..8).contains(&y))
+    });
     let o = micromanip(&["score-masks", "--pred", s(&pred), "--truth", s(&truth)]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("\"ap50\":0.0"), "{}", stdout(&o));
@@ -87,12 +95,20 @@ fn deform_that_measures_no_frame_fails_saying_so() {
     let (frames, d) = blank_deform_input(dir.path(), 3);
     let out = dir.path().join("run");
     let o = micromanip(&[
-        "deform", "--frames", s(&frames), "--displacements", s(&d), "--out", s(&out),
+        "deform",
+        "--frames",
+        s(&frames),
+        "--displacements",
+        s(&d),
+        "--out",
+        s(&out),
     ]);
     assert_refused(&o, &["no frame measured: 0 of 3 frames"]);
     // The folder is kept, marked as failed, so what was measured can be read.
     assert!(out.join("FAILED").exists());
-    assert!(fs::read_to_string(out.join("FAILED")).unwrap().contains("no frame measured"));
+    assert!(fs::read_to_string(out.join("FAILED"))
+        .unwrap()
+        .contains("no frame measured"));
     assert_only(dir.path(), &["frames", "d.csv", "run"]);
 }
 
@@ -102,7 +118,15 @@ fn deform_refuses_a_displacement_row_with_an_extra_field() {
     let (frames, _) = blank_deform_input(dir.path(), 3);
     let d = write(dir.path(), "bad.csv", "frame,d_um\n0,0\n1,10,99\n2,20\n");
     let out = dir.path().join("run");
-    let o = micromanip(&["deform", "--frames", s(&frames), "--displacements", &d, "--out", s(&out)]);
+    let o = micromanip(&[
+        "deform",
+        "--frames",
+        s(&frames),
+        "--displacements",
+        &d,
+        "--out",
+        s(&out),
+    ]);
     assert_refused(&o, &["bad.csv line 3 has 3 fields, but the first line has 2"]);
     assert_only(dir.path(), &["frames", "d.csv", "bad.csv"]);
 }
@@ -131,11 +155,23 @@ fn plan_refuses_a_label_split_into_two_blobs() {
     let (image, masks) = plan_input(dir.path());
     let out = dir.path().join("plan");
     let o = micromanip(&[
-        "plan", "--image", s(&image), "--masks", s(&masks), "--all", "--um-per-px", "0.5", "--out", s(&out),
+        "plan",
+        "--image",
+        s(&image),
+        "--masks",
+        s(&masks),
+        "--all",
+        "--um-per-px",
+        "0.5",
+        "--out",
+        s(&out),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let refused = fs::read_to_string(out.join("refused.csv")).unwrap();
-    let line = refused.lines().find(|l| l.starts_with("2,")).unwrap_or_else(|| panic!("{refused}"));
+    let line = refused
+        .lines()
+        .find(|l| l.starts_with("2,"))
+        .unwrap_or_else(|| panic!("{refused}"));
     assert!(line.contains("split into 2 parts"), "{refused}");
     let paths = fs::read_to_string(out.join("paths.csv")).unwrap();
     assert!(
@@ -154,7 +190,18 @@ fn plan_refuses_a_pixel_size_that_contradicts_the_calibration() {
     assert!(c.status.success());
     fs::write(&calib, CALIB).unwrap();
     let out = dir.path().join("plan");
-    let base = ["plan", "--image", s(&image), "--masks", s(&masks), "--all", "--calib", s(&calib), "--out", s(&out)];
+    let base = [
+        "plan",
+        "--image",
+        s(&image),
+        "--masks",
+        s(&masks),
+        "--all",
+        "--calib",
+        s(&calib),
+        "--out",
+        s(&out),
+    ];
     let mut args = base.to_vec();
     args.extend(["--um-per-px", "0.3"]);
     let o = micromanip(&args);
@@ -175,7 +222,16 @@ fn plan_refuses_a_pixel_size_that_contradicts_the_calibration() {
     fs::write(&calib, bad).unwrap();
     let out2 = dir.path().join("plan2");
     let o = micromanip(&[
-        "plan", "--image", s(&image), "--masks", s(&masks), "--all", "--calib", s(&calib), "--out", s(&out2),
+        "plan",
+        "--image",
+        s(&image),
+        "--masks",
+        s(&masks),
+        "--all",
+        "--calib",
+        s(&calib),
+        "--out",
+        s(&out2),
     ]);
     assert_refused(&o, &["robot_from_image.matrix is 3x3", "2x2", "calib.toml"]);
     assert!(!out2.exists());
@@ -215,10 +271,22 @@ rms = 0.12
 fn plan_refuses_a_click_row_with_an_extra_field_naming_its_line() {
     let dir = tempfile::tempdir().unwrap();
     let (image, _) = plan_input(dir.path());
-    let clicks = write(dir.path(), "clicks.csv", "outline,x_px,y_px\n1,20,20\n1,40,20,7\n1,30,40\n");
+    let clicks = write(
+        dir.path(),
+        "clicks.csv",
+        "outline,x_px,y_px\n1,20,20\n1,40,20,7\n1,30,40\n",
+    );
     let out = dir.path().join("plan");
     let o = micromanip(&[
-        "plan", "--image", s(&image), "--clicks", &clicks, "--um-per-px", "0.5", "--out", s(&out),
+        "plan",
+        "--image",
+        s(&image),
+        "--clicks",
+        &clicks,
+        "--um-per-px",
+        "0.5",
+        "--out",
+        s(&out),
     ]);
     assert_refused(&o, &["line 3 has 4 fields", "outline,x_px,y_px", "clicks.csv"]);
     assert_only(dir.path(), &["image.png", "masks.png", "clicks.csv"]);
@@ -229,10 +297,22 @@ fn plan_says_a_self_crossing_outline_crosses_itself() {
     let dir = tempfile::tempdir().unwrap();
     let (image, _) = plan_input(dir.path());
     // A figure of eight: (20,20) → (40,40) → (40,20) → (20,40).
-    let clicks = write(dir.path(), "clicks.csv", "outline,x_px,y_px\n1,20,20\n1,40,40\n1,40,20\n1,20,40\n");
+    let clicks = write(
+        dir.path(),
+        "clicks.csv",
+        "outline,x_px,y_px\n1,20,20\n1,40,40\n1,40,20\n1,20,40\n",
+    );
     let out = dir.path().join("plan");
     let o = micromanip(&[
-        "plan", "--image", s(&image), "--clicks", &clicks, "--um-per-px", "0.5", "--out", s(&out),
+        "plan",
+        "--image",
+        s(&image),
+        "--clicks",
+        &clicks,
+        "--um-per-px",
+        "0.5",
+        "--out",
+        s(&out),
     ]);
     assert_refused(&o, &["--clicks outline 1", "the outline crosses itself"]);
     assert!(!stderr(&o).contains("px²"), "{}", stderr(&o));
@@ -245,8 +325,18 @@ fn plan_names_the_flag_of_a_turning_radius_too_small() {
     let (image, masks) = plan_input(dir.path());
     let out = dir.path().join("plan");
     let o = micromanip(&[
-        "plan", "--image", s(&image), "--masks", s(&masks), "--all", "--um-per-px", "0.5",
-        "--min-turn-radius-um", "0.01", "--out", s(&out),
+        "plan",
+        "--image",
+        s(&image),
+        "--masks",
+        s(&masks),
+        "--all",
+        "--um-per-px",
+        "0.5",
+        "--min-turn-radius-um",
+        "0.01",
+        "--out",
+        s(&out),
     ]);
     assert_refused(&o, &["--min-turn-radius-um 0.01"]);
     assert!(!stderr(&o).contains("control_spacing"), "{}", stderr(&o));
@@ -259,7 +349,14 @@ fn out_may_not_be_an_input_and_nothing_is_replaced() {
     let (frames, d) = blank_deform_input(dir.path(), 3);
     let before: Vec<_> = fs::read_dir(&frames).unwrap().collect();
     let o = micromanip(&[
-        "deform", "--frames", s(&frames), "--displacements", s(&d), "--out", s(&frames), "--overwrite",
+        "deform",
+        "--frames",
+        s(&frames),
+        "--displacements",
+        s(&d),
+        "--out",
+        s(&frames),
+        "--overwrite",
     ]);
     assert_refused(&o, &["--out would replace an input"]);
     assert_eq!(fs::read_dir(&frames).unwrap().count(), before.len());
@@ -267,8 +364,17 @@ fn out_may_not_be_an_input_and_nothing_is_replaced() {
     // --out the folder holding the plan's image.
     let (image, masks) = plan_input(dir.path());
     let o = micromanip(&[
-        "plan", "--image", s(&image), "--masks", s(&masks), "--all", "--um-per-px", "0.5", "--out",
-        s(dir.path()), "--overwrite",
+        "plan",
+        "--image",
+        s(&image),
+        "--masks",
+        s(&masks),
+        "--all",
+        "--um-per-px",
+        "0.5",
+        "--out",
+        s(dir.path()),
+        "--overwrite",
     ]);
     assert_refused(&o, &["--out would replace an input"]);
     assert!(image.exists() && masks.exists());
@@ -297,7 +403,15 @@ fn an_output_folder_that_cannot_be_written_is_found_before_the_work() {
         return;
     }
     let out = parent.join("run");
-    let o = micromanip(&["deform", "--frames", s(&frames), "--displacements", s(&d), "--out", s(&out)]);
+    let o = micromanip(&[
+        "deform",
+        "--frames",
+        s(&frames),
+        "--displacements",
+        s(&d),
+        "--out",
+        s(&out),
+    ]);
     fs::set_permissions(&parent, fs::Permissions::from_mode(0o755)).unwrap();
     assert_refused(&o, &["cannot write the output folder", "locked"]);
     // Found before the work: no frame was processed (the terminal observer prints none).
@@ -316,19 +430,45 @@ fn frame_sequences_take_jpeg_and_refuse_mixed_sizes_naming_the_file() {
     }
     let d = write(dir.path(), "d.csv", "0\n10\n20\n");
     let out = dir.path().join("run");
-    let o = micromanip(&["deform", "--frames", s(&frames), "--displacements", &d, "--out", s(&out)]);
+    let o = micromanip(&[
+        "deform",
+        "--frames",
+        s(&frames),
+        "--displacements",
+        &d,
+        "--out",
+        s(&out),
+    ]);
     // JPEG frames are read (the run gets as far as measuring, and finds nothing to measure).
     assert_refused(&o, &["no frame measured: 0 of 3 frames"]);
-    let o = micromanip(&["track", "--frames", s(&frames), "--detector", "geometric", "--out", s(&dir.path().join("t"))]);
+    let o = micromanip(&[
+        "track",
+        "--frames",
+        s(&frames),
+        "--detector",
+        "geometric",
+        "--out",
+        s(&dir.path().join("t")),
+    ]);
     assert!(!stderr(&o).contains("no PNG"), "{}", stderr(&o));
     assert!(!stderr(&o).contains("EmptyFolder"), "{}", stderr(&o));
 
     // A frame of another size, named before any work.
-    image::GrayImage::from_pixel(80, 96, image::Luma([9])).save(frames.join("f9.jpg")).unwrap();
+    image::GrayImage::from_pixel(80, 96, image::Luma([9]))
+        .save(frames.join("f9.jpg"))
+        .unwrap();
     let d = write(dir.path(), "d.csv", "0\n10\n20\n30\n");
     let out = dir.path().join("mixed");
     for args in [
-        vec!["deform", "--frames", s(&frames), "--displacements", &d, "--out", s(&out)],
+        vec![
+            "deform",
+            "--frames",
+            s(&frames),
+            "--displacements",
+            &d,
+            "--out",
+            s(&out),
+        ],
         vec!["track", "--frames", s(&frames), "--out", s(&out)],
     ] {
         let o = micromanip(&args);
@@ -365,7 +505,11 @@ fn crc32(bytes: &[u8]) -> u32 {
     for &b in bytes {
         crc ^= u32::from(b);
         for _ in 0..8 {
-            crc = if crc & 1 != 0 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
+            crc = if crc & 1 != 0 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
         }
     }
     !crc
@@ -377,23 +521,52 @@ fn results_go_to_stdout_and_progress_to_stderr() {
     let (image, masks) = plan_input(dir.path());
     let out = dir.path().join("plan");
     let o = micromanip(&[
-        "plan", "--image", s(&image), "--masks", s(&masks), "--all", "--um-per-px", "0.5", "--out", s(&out),
+        "plan",
+        "--image",
+        s(&image),
+        "--masks",
+        s(&masks),
+        "--all",
+        "--um-per-px",
+        "0.5",
+        "--out",
+        s(&out),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("wrote plan.json"), "stdout: {}", stdout(&o));
     assert!(!stderr(&o).contains("wrote"), "stderr: {}", stderr(&o));
     let labels = dir.path().join("seg.png");
-    let o = micromanip(&["segment", "--image", s(&image), "--out", s(&labels), "--target", "nuclei"]);
+    let o = micromanip(&[
+        "segment",
+        "--image",
+        s(&image),
+        "--out",
+        s(&labels),
+        "--target",
+        "nuclei",
+    ]);
     if o.status.success() {
         assert!(stdout(&o).contains("wrote"), "stdout: {}", stdout(&o));
         assert!(!stderr(&o).contains("wrote"), "stderr: {}", stderr(&o));
     }
     let o = micromanip(&[
-        "track", "--sim", "dfts", "--count", "40", "--motion", "square", "--out", s(&dir.path().join("t")),
+        "track",
+        "--sim",
+        "dfts",
+        "--count",
+        "40",
+        "--motion",
+        "square",
+        "--out",
+        s(&dir.path().join("t")),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("tracked"), "stdout: {}", stdout(&o));
-    assert!(!stderr(&o).contains("error"), "a successful track wrote 'error' to stderr: {}", stderr(&o));
+    assert!(
+        !stderr(&o).contains("error"),
+        "a successful track wrote 'error' to stderr: {}",
+        stderr(&o)
+    );
 }
 
 #[test]
@@ -405,7 +578,15 @@ fn an_output_file_may_not_be_its_input() {
     assert_refused(&o, &["--out is an input", "image.png"]);
     assert_eq!(fs::read(&image).unwrap(), before, "the input was replaced");
     let config = write(dir.path(), "sim.toml", "");
-    let o = micromanip(&["sim", "render", "--config", &config, "--out", &config, "--overwrite"]);
+    let o = micromanip(&[
+        "sim",
+        "render",
+        "--config",
+        &config,
+        "--out",
+        &config,
+        "--overwrite",
+    ]);
     assert_refused(&o, &["--out is an input", "sim.toml"]);
     assert_eq!(fs::read_to_string(&config).unwrap(), "");
 }
@@ -415,7 +596,14 @@ fn overwrite_replaces_the_whole_run_folder() {
     let dir = tempfile::tempdir().unwrap();
     let frames = dir.path().join("frames");
     let o = micromanip(&[
-        "sim", "record", "--scene", "dfts", "--frames", "30", "--out", s(&frames),
+        "sim",
+        "record",
+        "--scene",
+        "dfts",
+        "--frames",
+        "30",
+        "--out",
+        s(&frames),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     // Without truth.csv the run writes no metrics.json: an old one must not survive.
@@ -426,10 +614,16 @@ fn overwrite_replaces_the_whole_run_folder() {
     fs::write(out.join("success.svg"), "<svg/>").unwrap();
     let o = micromanip(&["track", "--frames", s(&frames), "--out", s(&out)]);
     assert_refused(&o, &["not empty", "--overwrite"]);
-    assert!(out.join("metrics.json").exists(), "refused, yet the old run was touched");
+    assert!(
+        out.join("metrics.json").exists(),
+        "refused, yet the old run was touched"
+    );
     let o = micromanip(&["track", "--frames", s(&frames), "--out", s(&out), "--overwrite"]);
     assert!(out.join("trace.csv").exists(), "{}", stderr(&o));
-    assert!(!out.join("metrics.json").exists(), "stale metrics.json kept beside the new trace");
+    assert!(
+        !out.join("metrics.json").exists(),
+        "stale metrics.json kept beside the new trace"
+    );
     assert!(!out.join("success.svg").exists(), "stale success.svg kept");
     assert_only(dir.path(), &["frames", "run"]);
 }

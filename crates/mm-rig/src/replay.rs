@@ -5,7 +5,8 @@
 //! natural name order (`frame_2` before `frame_10`) and delivers one file per
 //! [`Camera::grab`]. The first frame fixes the format: every later frame must have the same
 //! size and pixel format; [`ReplayCamera::open`] reads every file's header, so a frame of
-//! another size is refused, naming it, before the first grab. A header larger than
+//! another size is refused, naming it, before the first grab (a file whose header cannot be
+//! read fails at its own grab). A header larger than
 //! [`MAX_FRAME_PIXELS`] is refused before decoding.
 //!
 //! | File pixels                  | Frame pixels                  |
@@ -120,7 +121,9 @@ impl ReplayCamera {
     /// # Errors
     /// [`RigError::MissingFolder`] when `folder` does not exist or is not a folder,
     /// [`RigError::EmptyFolder`] when it holds no frames, and [`RigError::UnreadableFrame`]
-    /// or [`RigError::UnsupportedPixels`] when the first frame cannot be used.
+    /// or [`RigError::UnsupportedPixels`] when the first frame cannot be used (or is larger
+    /// than [`MAX_FRAME_PIXELS`]), [`RigError::SizeMismatch`] naming the first later frame
+    /// of another size.
     pub fn open(folder: impl AsRef<Path>) -> Result<Self, RigError> {
         let folder = folder.as_ref().to_path_buf();
         if !folder.is_dir() {
@@ -154,9 +157,13 @@ impl ReplayCamera {
             passes: 0,
             scratch: Vec::new(),
         };
-        // Every header now, so a sequence of mixed sizes is refused before any work.
+        // Every header now, so a sequence of mixed sizes is refused before any work. A file
+        // whose header cannot be read is left to its grab, which fails and moves on (a caller
+        // may skip a bad frame).
         for path in &camera.paths[1..] {
-            let decoder = open_decoder(path)?;
+            let Ok(decoder) = open_decoder(path) else {
+                continue;
+            };
             let (w, h) = decoder.dimensions();
             if (w, h) != (width, height) {
                 return Err(RigError::SizeMismatch {

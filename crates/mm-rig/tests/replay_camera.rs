@@ -258,15 +258,13 @@ fn truncated_png_is_unreadable_and_named() {
 }
 
 #[test]
-fn size_mismatch_names_both_sizes_and_the_file() {
+fn size_mismatch_is_found_at_open_naming_both_sizes_and_the_file() {
     let dir = tempfile::tempdir().unwrap();
     write_valid_png(&dir.path().join("frame_0.png"));
     let other = dir.path().join("frame_1.png");
     GrayImage::new(5, 4).save(&other).unwrap();
-    let mut camera = ReplayCamera::open(dir.path()).unwrap();
-    let mut frame = empty_frame();
-    camera.grab(&mut frame).unwrap();
-    let e = camera.grab(&mut frame).unwrap_err();
+    // Found when the sequence is opened, before any frame is used.
+    let e = ReplayCamera::open(dir.path()).unwrap_err();
     assert_eq!(
         e,
         RigError::SizeMismatch {
