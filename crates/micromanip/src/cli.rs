@@ -77,33 +77,43 @@ pub enum Command {
     /// without any object are refused (exit 1, "no objects in either mask: AP undefined").
     ScoreMasks(ScoreMasksArgs),
     /// Plan closed cutting paths around selected cells of a label image (dissection paper
-    /// Algorithm 1): plan.json, paths.csv (px, and µm with --calib), refused.csv, overlay.png.
+    /// Algorithm 1): plan.json, paths.csv (px, and µm with --calib), refused.csv (cell and
+    /// reason), overlay.png. A label split into several blobs is refused, not bridged.
     Plan(PlanArgs),
-    /// ROI-specific self-focusing: bring the tool tip to the focal plane on the simulator
-    /// (--sim, report.json with moves, travel, time, final distance from focus), or choose the
-    /// in-focus plane of a real z-stack (--stack, JSON on stdout).
+    /// ROI-specific self-focusing: bring the tool tip to the focal plane on the simulator or a
+    /// rig (--sim/--rig: a run folder with report.json (moves, travel, time, final distance from
+    /// focus, stop_reason), start.png, final.png, trace.csv, commands.csv; FAILED on a failed
+    /// run), or choose the in-focus plane of a real z-stack (--stack, JSON on stdout, no file).
+    /// See docs/outputs.md.
     Focus(FocusArgs),
     /// Marker-free camera-robot calibration on the simulator: find the tip, move it through a
     /// calibration trajectory, fit every method (SVDT, QT, Umeyama, affine, with and without
     /// the Kalman filter, robust variants), validate on fresh 50 µm rectangle and circle
-    /// trajectories; write calib.toml, report.json, table.md and boxplot.svg.
+    /// trajectories; write calib.toml, report.json, table.md, boxplot.svg, trace.csv and
+    /// commands.csv (FAILED on a failed run; see docs/outputs.md).
     Calibrate(CalibrateArgs),
     /// Detect the tip, then track it frame by frame (NCC template + Kalman filter); write
-    /// trace.csv and, where ground truth exists, metrics.json and success.svg.
+    /// trace.csv, commands.csv, report.json and, where ground truth exists, metrics.json and
+    /// success.svg (FAILED on a failed run; see docs/outputs.md).
     Track(TrackArgs),
     /// The dissection workflow on the simulator: find and calibrate the tip, segment the
     /// section, plan cuts around well-separated cells and follow each under MPC with the tip
-    /// in the section; write report.json (outcome per cell, path error, time) and trace.csv.
+    /// in the section; write report.json (outcome per cell, path error, time), report.html,
+    /// plan.json, labels.png, overlay.png, path_error.svg, trace.csv, commands.csv and on the
+    /// simulator truth_labels.png, truth_grooves.png (FAILED on a failed run; see
+    /// docs/outputs.md).
     Dissect(DissectArgs),
     /// The DFTS workflow (Detect-Focus-Track-Servo) on the simulator: motion-cue detection of
     /// the defocused tip, ROI self-focus, calibration, then template tracking with depth
     /// compensation while a visual servo drives the tip along the user's path (CSV or SVG);
-    /// writes report.json (per-segment orthogonal errors, as the paper's Fig. 11), report.html
-    /// with plots, trace.csv, commands.csv and overlay.png; stops and lifts on a lost tip or a
-    /// device fault.
+    /// writes report.json (per-segment orthogonal errors, as the paper's Fig. 11), report.html,
+    /// path.svg, error.svg, overlay.png, overlay_zoom.png, trace.csv and commands.csv; stops and
+    /// lifts on a lost tip or a device fault (FAILED with the reason; see docs/outputs.md).
     Dfts(DftsArgs),
     /// Embryo injection: track the membrane and the dimple angle per frame (Snake), regress
-    /// ln α on the displacement (and radius); frames.csv, regression, plots, overlays, report.
+    /// ln α on the displacement (and radius); writes frames.csv, report.json, regression.md,
+    /// alpha_vs_d.svg, fit_vs_measured.svg, ln_alpha_vs_r.svg (several embryos), overlay/ and
+    /// report.html. A run that measured no frame fails (FAILED; see docs/outputs.md).
     Deform(DeformArgs),
     /// Run a workflow over many seeds and summarise: `survey dissect --seeds 1-20`.
     #[command(subcommand)]

@@ -627,3 +627,116 @@ fn overwrite_replaces_the_whole_run_folder() {
     assert!(!out.join("success.svg").exists(), "stale success.svg kept");
     assert_only(dir.path(), &["frames", "run"]);
 }
+
+#[test]
+fn every_commands_help_lists_the_files_it_writes() {
+    let cases: &[(&[&str], &[&str])] = &[
+        (
+            &["calibrate"],
+            &[
+                "calib.toml",
+                "report.json",
+                "table.md",
+                "boxplot.svg",
+                "trace.csv",
+                "commands.csv",
+                "FAILED",
+            ],
+        ),
+        (
+            &["track"],
+            &[
+                "trace.csv",
+                "commands.csv",
+                "report.json",
+                "metrics.json",
+                "success.svg",
+                "FAILED",
+            ],
+        ),
+        (
+            &["focus"],
+            &[
+                "report.json",
+                "start.png",
+                "final.png",
+                "trace.csv",
+                "commands.csv",
+            ],
+        ),
+        (
+            &["dissect"],
+            &[
+                "report.json",
+                "report.html",
+                "plan.json",
+                "labels.png",
+                "overlay.png",
+                "path_error.svg",
+                "trace.csv",
+                "commands.csv",
+                "truth_labels.png",
+                "truth_grooves.png",
+            ],
+        ),
+        (
+            &["dfts"],
+            &[
+                "report.json",
+                "report.html",
+                "path.svg",
+                "error.svg",
+                "overlay.png",
+                "overlay_zoom.png",
+                "trace.csv",
+                "commands.csv",
+            ],
+        ),
+        (
+            &["deform"],
+            &[
+                "frames.csv",
+                "report.json",
+                "regression.md",
+                "alpha_vs_d.svg",
+                "fit_vs_measured.svg",
+                "ln_alpha_vs_r.svg",
+                "overlay/",
+                "report.html",
+            ],
+        ),
+        (
+            &["plan"],
+            &["plan.json", "paths.csv", "refused.csv", "overlay.png"],
+        ),
+        (&["replay"], &["report.json", "replay.csv"]),
+        (
+            &["sim", "record"],
+            &[
+                "frame_NNNNN.png",
+                "truth.csv",
+                "config.toml",
+                "truth.json",
+                "truth/labels.png",
+            ],
+        ),
+        (
+            &["survey", "dissect"],
+            &["seed_NNNN/", "summary.json", "summary.md", "summary.svg"],
+        ),
+    ];
+    for (command, files) in cases {
+        let mut args = command.to_vec();
+        args.push("--help");
+        let o = micromanip(&args);
+        assert!(o.status.success(), "{command:?}: {}", stderr(&o));
+        // clap wraps the about text; join the lines before looking.
+        let help = stdout(&o).split_whitespace().collect::<Vec<_>>().join(" ");
+        for file in *files {
+            assert!(
+                help.contains(file),
+                "{command:?} --help does not list {file}: {help}"
+            );
+        }
+    }
+}
