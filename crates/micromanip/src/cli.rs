@@ -550,7 +550,8 @@ pub struct PlanArgs {
     /// Calibration file (from `calibrate`): paths also in robot µm, and the pixel size.
     #[arg(long)]
     pub calib: Option<PathBuf>,
-    /// Pixel size, µm (needed without --calib).
+    /// Pixel size, µm (needed without --calib; with it, a value more than 5 % from the
+    /// calibration's measured_um_per_px is refused as a conflict).
     #[arg(long)]
     pub um_per_px: Option<f64>,
     /// Width of the needle's groove in the section, µm.

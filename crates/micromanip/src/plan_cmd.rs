@@ -29,9 +29,11 @@ use crate::output::write_png;
 use crate::run_folder::RunFolder;
 
 /// Relative disagreement between `--um-per-px` and the calibration's measured pixel size above
-/// which the two are refused as conflicting (a calibration measures the scale to well under
-/// this).
-const SCALE_AGREEMENT: f64 = 0.01;
+/// which the two are refused as conflicting. The calibration measures robot µm per pixel, which
+/// carries the actuators' own scale errors of a few per cent (the simulator draws them too:
+/// 0.2054 against the optics' 0.2031 on the tissue scene), so the bound is 5 %; a wrong
+/// magnification is off by far more.
+const SCALE_AGREEMENT: f64 = 0.05;
 
 /// Colours the cuts cycle through on the overlay.
 const PATH_COLOURS: [[u8; 3]; 4] = [[230, 40, 40], [40, 200, 60], [40, 90, 230], [240, 170, 20]];

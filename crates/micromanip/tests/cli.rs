@@ -224,8 +224,8 @@ fn detect_tip_finds_the_rendered_needle_and_explains_bad_input() {
         png.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    // The render reports the true tip on stderr: "tip at (x, y) px".
-    let e = stderr(&o);
+    // The render reports the true tip in its summary on stdout: "tip at (x, y) px".
+    let e = String::from_utf8_lossy(&o.stdout).into_owned();
     let at = e.split("tip at (").nth(1).unwrap();
     let nums: Vec<f64> = at
         .split(')')

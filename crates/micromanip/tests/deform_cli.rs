@@ -117,7 +117,11 @@ fn bad_input_names_what_is_wrong() {
         "--out",
         &out,
     ]);
-    assert!(stderr(&o).contains("no PNG or TIFF frames"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("no PNG, TIFF or JPEG frames"),
+        "{}",
+        stderr(&o)
+    );
     let bad = write(dir.path(), "bad.csv", "d_um\n0\nten\n");
     let o = micromanip(&[
         "deform",

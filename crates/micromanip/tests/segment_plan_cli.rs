@@ -131,7 +131,8 @@ fn plans_paths_around_segmented_sim_cells_in_px_and_um() {
     assert!(o.status.success(), "{}", stderr(&o));
     let o = micromanip(&["segment", "--image", &path("t.png"), "--out", &path("labels.png")]);
     assert!(o.status.success(), "{}", stderr(&o));
-    // A calibration of the simulated 5x rig, only to exercise the µm output.
+    // A calibration of the simulated 40x rig (the image's own scale: plan refuses an
+    // --um-per-px that contradicts the calibration's), to exercise the µm output.
     let small = common::write(
         dir.path(),
         "small.toml",
@@ -140,7 +141,11 @@ fn plans_paths_around_segmented_sim_cells_in_px_and_um() {
     let o = micromanip(&[
         "calibrate",
         "--sim",
-        "dfts",
+        "tissue",
+        "--settle-frames",
+        "3",
+        "--average-frames",
+        "1",
         "--config",
         &small,
         "--out",

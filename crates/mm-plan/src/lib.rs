@@ -34,6 +34,9 @@
 //! ## Entry points
 //! - [`plan`]: label image + [`Selection`] + [`PlanParams`] → [`Plan`] (ordered cuts,
 //!   transits, refusals).
+//! - [`mask_parts`]: the number of separate blobs of each label, so a caller planning a user's
+//!   label image can refuse a split label ([`RefusalReason::SplitIntoParts`]) rather than let
+//!   [`plan`] bridge its pieces (`micromanip plan` does).
 //! - [`plan_manual`]: clicked outline points → one [`CellPath`] with the same guarantees;
 //!   [`manual_outline_labels`] gives the mask it is planned and verified against.
 //! - [`verify_path`], [`verify_plan`], [`Verifier`]: measured clearance, curvature, enclosure,
