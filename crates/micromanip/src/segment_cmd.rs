@@ -8,7 +8,7 @@ use mm_vision::segment::{
 
 use crate::cli::{ScoreMasksArgs, SegmentArgs, TargetArg};
 use crate::input::{read_frame, read_labels};
-use crate::output::{check_file, write_labels_png};
+use crate::output::{check_file, check_not_input, write_labels_png};
 
 /// The segmenter's parameters from the command line.
 fn params(args: &SegmentArgs) -> Result<SegmentParams> {
@@ -45,13 +45,14 @@ fn params(args: &SegmentArgs) -> Result<SegmentParams> {
 /// Runs `segment`.
 pub fn run_segment(args: &SegmentArgs) -> Result<()> {
     let params = params(args)?;
+    check_not_input(&args.out, &[&args.image])?;
     check_file(&args.out, args.overwrite)?;
     let frame = read_frame(&args.image)?;
     let labels = segment(&frame, &params)
         .with_context(|| format!("segmenting {}", args.image.display()))?
         .relabelled_sequential();
     write_labels_png(&labels, &args.out)?;
-    eprintln!(
+    println!(
         "{} objects in {}x{}; wrote {}",
         labels.ids().len(),
         labels.width(),
@@ -65,6 +66,14 @@ pub fn run_segment(args: &SegmentArgs) -> Result<()> {
 pub fn run_score(args: &ScoreMasksArgs) -> Result<()> {
     let pred = read_labels(&args.pred)?;
     let truth = read_labels(&args.truth)?;
+    if pred.max_label() == 0 && truth.max_label() == 0 {
+        // TP/(TP+FP+FN) is 0/0: reporting 1.0 (or 0.0) would be a made-up score.
+        bail!(
+            "no objects in either mask: AP undefined (both {} and {} are all background 0)",
+            args.pred.display(),
+            args.truth.display()
+        );
+    }
     let score = score_masks(&pred, &truth)
         .with_context(|| format!("scoring {} against {}", args.pred.display(), args.truth.display()))?;
     println!("{}", serde_json::to_string(&score)?);

@@ -34,6 +34,9 @@
 //! ## Entry points
 //! - [`plan`]: label image + [`Selection`] + [`PlanParams`] → [`Plan`] (ordered cuts,
 //!   transits, refusals).
+//! - [`mask_parts`]: the number of separate blobs of each label, so a caller planning a user's
+//!   label image can refuse a split label ([`RefusalReason::SplitIntoParts`]) rather than let
+//!   [`plan`] bridge its pieces (`micromanip plan` does).
 //! - [`plan_manual`]: clicked outline points → one [`CellPath`] with the same guarantees;
 //!   [`manual_outline_labels`] gives the mask it is planned and verified against.
 //! - [`verify_path`], [`verify_plan`], [`Verifier`]: measured clearance, curvature, enclosure,
@@ -107,6 +110,7 @@ pub mod verify;
 
 pub use error::PlanError;
 pub use manual::{manual_outline_labels, plan_manual};
+pub use offset::mask_parts;
 pub use order::{cut_order, travel_length, Step, Transit};
 pub use params::PlanParams;
 pub use path::{path_from_outline, CellPath, PathSource};
