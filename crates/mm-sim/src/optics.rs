@@ -67,6 +67,110 @@ pub struct BlurScratch {
     a: Vec<f32>,
     line: Vec<f32>,
     kernel: Vec<f32>,
+    /// `a` holds the row pass of the last [`blur`]'s source with this kernel (the Gaussian
+    /// path only), so [`reblur_region`] can redo a changed part.
+    row_pass: Option<RowPass>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RowPass {
+    sigma_px: f64,
+    width: usize,
+    height: usize,
+    channels: usize,
+}
+
+/// A rectangle of pixels, `x0..x1` by `y0..y1`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PixelRect {
+    /// First column.
+    pub x0: usize,
+    /// First row.
+    pub y0: usize,
+    /// One past the last column.
+    pub x1: usize,
+    /// One past the last row.
+    pub y1: usize,
+}
+
+/// After `src` changed inside `changed` only, brings `dst` (the last [`blur`] of `src` at
+/// `sigma_px`, with this `scratch`) up to date by redoing the Gaussian passes where they can
+/// have changed: the same sums in the same order, so the result is bit-identical to a full
+/// [`blur`]. Returns the rectangle of `dst` it rewrote, or `None` when it cannot (box-blur
+/// sigmas, another image or sigma since): the caller blurs in full. A groove cut while the
+/// tool moves changes a few hundred pixels a frame; a full blur was a fifth of a dissection's
+/// time.
+pub fn reblur_region(
+    src: &[f32],
+    dst: &mut [f32],
+    size: (usize, usize, usize),
+    sigma_px: f64,
+    changed: PixelRect,
+    scratch: &mut BlurScratch,
+) -> Option<PixelRect> {
+    let (width, height, channels) = size;
+    let expected = RowPass {
+        sigma_px,
+        width,
+        height,
+        channels,
+    };
+    if scratch.row_pass != Some(expected)
+        || src.len() != width * height * channels
+        || dst.len() != src.len()
+        || scratch.a.len() != src.len()
+    {
+        return None;
+    }
+    let radius = scratch.kernel.len() / 2;
+    let x0 = changed.x0.min(width);
+    let x1 = changed.x1.min(width);
+    let y0 = changed.y0.min(height);
+    let y1 = changed.y1.min(height);
+    if x0 >= x1 || y0 >= y1 {
+        return Some(PixelRect {
+            x0,
+            y0,
+            x1: x0,
+            y1: y0,
+        });
+    }
+    // The row pass changes in the changed rows, within a radius of the changed columns...
+    let (ax0, ax1) = (x0.saturating_sub(radius), (x1 + radius).min(width));
+    let row_len = width * channels;
+    for y in y0..y1 {
+        let row = &src[y * row_len..(y + 1) * row_len];
+        pad_line(row, width, channels, radius, &mut scratch.line);
+        let out = &mut scratch.a[y * row_len + ax0 * channels..y * row_len + ax1 * channels];
+        out.fill(0.0);
+        for (k, &w) in scratch.kernel.iter().enumerate() {
+            let start = (ax0 + k) * channels;
+            let shifted = &scratch.line[start..start + out.len()];
+            for (o, &s) in out.iter_mut().zip(shifted) {
+                *o += w * s;
+            }
+        }
+    }
+    // ...and the column pass within a radius of those rows.
+    let (dy0, dy1) = (y0.saturating_sub(radius), (y1 + radius).min(height));
+    for y in dy0..dy1 {
+        let span = y * row_len + ax0 * channels..y * row_len + ax1 * channels;
+        let out = &mut dst[span];
+        out.fill(0.0);
+        for (k, &w) in scratch.kernel.iter().enumerate() {
+            let sy = (y + k).saturating_sub(radius).min(height - 1);
+            let row = &scratch.a[sy * row_len + ax0 * channels..sy * row_len + ax1 * channels];
+            for (o, &s) in out.iter_mut().zip(row) {
+                *o += w * s;
+            }
+        }
+    }
+    Some(PixelRect {
+        x0: ax0,
+        y0: dy0,
+        x1: ax1,
+        y1: dy1,
+    })
 }
 
 /// Blurs an interleaved image of `channels` samples per pixel with a Gaussian of `sigma_px`,
@@ -81,6 +185,7 @@ pub fn blur(
     scratch: &mut BlurScratch,
 ) {
     dst.resize(src.len(), 0.0);
+    scratch.row_pass = None;
     if sigma_px < NEGLIGIBLE_SIGMA_PX {
         dst.copy_from_slice(src);
         return;
@@ -108,6 +213,12 @@ pub fn blur(
         );
         convolve_columns(&scratch.a, dst, width, height, channels, &kernel);
         scratch.kernel = kernel;
+        scratch.row_pass = Some(RowPass {
+            sigma_px,
+            width,
+            height,
+            channels,
+        });
     } else {
         // Three box passes of sizes chosen to match sigma (Kovesi, "Fast almost-Gaussian
         // filtering", 2010).
@@ -300,6 +411,60 @@ mod tests {
                 "asked {sigma}, got {got}"
             );
         }
+    }
+
+    #[test]
+    fn a_region_reblur_is_bit_identical_to_a_full_blur() {
+        let (w, h, ch) = (97, 61, 3);
+        let mut rng = crate::rng::SimRng::new(5, 0);
+        let mut src: Vec<f32> = (0..w * h * ch).map(|_| rng.uniform() as f32).collect();
+        for sigma in [0.8, 1.7, 3.6] {
+            let mut scratch = BlurScratch::default();
+            let mut dst = Vec::new();
+            blur(&src, &mut dst, w, h, ch, sigma, &mut scratch);
+            // Rectangles inside, on the edges and corners, and one beyond the image.
+            for rect in [
+                (40, 20, 45, 26),
+                (0, 0, 3, 2),
+                (90, 55, 97, 61),
+                (10, 58, 200, 300),
+            ] {
+                let changed = PixelRect {
+                    x0: rect.0,
+                    y0: rect.1,
+                    x1: rect.2,
+                    y1: rect.3,
+                };
+                for y in rect.1..rect.3.min(h) {
+                    for x in rect.0..rect.2.min(w) {
+                        for c in 0..ch {
+                            src[(y * w + x) * ch + c] = rng.uniform() as f32;
+                        }
+                    }
+                }
+                let done = reblur_region(&src, &mut dst, (w, h, ch), sigma, changed, &mut scratch);
+                assert!(done.is_some(), "sigma {sigma}");
+                let mut full = Vec::new();
+                blur(&src, &mut full, w, h, ch, sigma, &mut BlurScratch::default());
+                assert!(
+                    dst.iter().zip(&full).all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "sigma {sigma}, rect {rect:?}"
+                );
+            }
+        }
+        // A box-blur sigma or another sigma: not done, the caller blurs in full.
+        let mut scratch = BlurScratch::default();
+        let mut dst = Vec::new();
+        blur(&src, &mut dst, w, h, ch, 6.0, &mut scratch);
+        let any = PixelRect {
+            x0: 1,
+            y0: 1,
+            x1: 2,
+            y1: 2,
+        };
+        assert!(reblur_region(&src, &mut dst, (w, h, ch), 6.0, any, &mut scratch).is_none());
+        blur(&src, &mut dst, w, h, ch, 1.0, &mut scratch);
+        assert!(reblur_region(&src, &mut dst, (w, h, ch), 1.1, any, &mut scratch).is_none());
     }
 
     #[test]

@@ -12,7 +12,7 @@ use crate::config::{SimConfig, SpecimenKind};
 use crate::cutting::{GrooveLayer, Stroke};
 use crate::motion::{Mechanics, SUBSTEP_NS};
 use crate::needle::{NeedlePose, NeedleRenderer};
-use crate::optics::{blur, BlurScratch, Optics, NEGLIGIBLE_SIGMA_PX};
+use crate::optics::{blur, reblur_region, BlurScratch, Optics, PixelRect, NEGLIGIBLE_SIGMA_PX};
 use crate::rng::SimRng;
 use crate::sensor::{digitise_row, NoiseLanes, Readout};
 use crate::specimen::{self, SpecimenImage};
@@ -358,8 +358,25 @@ impl World {
                         self.base[p] = self.blurred[sensor_sample(p)] * self.illumination[p];
                     }
                 }
-            } else {
-                full_reblur = true;
+            } else if !full_reblur {
+                // Bit-identical to blurring the whole section again at the same sigma.
+                match reblur_region(
+                    &self.sharp,
+                    &mut self.blurred,
+                    (w, self.height, ch),
+                    self.blurred_sigma,
+                    PixelRect { x0, y0, x1, y1 },
+                    &mut self.blur_scratch,
+                ) {
+                    Some(r) => {
+                        for y in r.y0..r.y1 {
+                            for p in y * w + r.x0..y * w + r.x1 {
+                                self.base[p] = self.blurred[sensor_sample(p)] * self.illumination[p];
+                            }
+                        }
+                    }
+                    None => full_reblur = true,
+                }
             }
         }
         if full_reblur {
