@@ -403,17 +403,26 @@ pub struct TrackArgs {
     /// Simulator path speed, µm/s (default: the motion's size per 2 s).
     #[arg(long)]
     pub speed_um_per_s: Option<f64>,
-    /// How the tip is found to start tracking: motion-cue (the tool must move), geometric
-    /// (one frame), template (needs --template).
-    #[arg(long, value_enum, default_value_t = DetectorArg::MotionCue)]
-    pub detector: DetectorArg,
+    /// Simulator: start with the focal plane, and the tip in it, this far above the
+    /// specimen's top, µm (default on a tissue section: 1, the start `calibrate` and `dissect`
+    /// use; on other scenes their own start).
+    #[arg(long, requires = "sim")]
+    pub plane_above_specimen_um: Option<f64>,
+    /// How the tip is found to start tracking: motion-cue (the tool must move; with a
+    /// manipulator it first makes a small seeking square, as `calibrate` does), geometric
+    /// (one frame), template (needs --template). Default: motion-cue for a steel needle,
+    /// geometric for a glass pipette (the motion cue's silhouette needs a tool darker than
+    /// what it covers).
+    #[arg(long, value_enum)]
+    pub detector: Option<DetectorArg>,
     /// Tip template for --detector template (its centre is the tip).
     #[arg(long)]
     pub template: Option<PathBuf>,
-    /// The tool, for the geometric detector: steel (an opaque needle) or glass (a transparent
-    /// pipette, whose apex is faint near focus).
-    #[arg(long, value_enum, default_value_t = ToolArg::Steel)]
-    pub tool: ToolArg,
+    /// The tool: steel (an opaque needle) or glass (a transparent pipette, whose apex is
+    /// faint near focus). Default: the rig's (the `pipette` scene's is glass), steel for
+    /// --frames.
+    #[arg(long, value_enum)]
+    pub tool: Option<ToolArg>,
     /// Frame rate of a recorded sequence without truth.json, for timestamps (default 30; a
     /// sequence's truth.json gives its own).
     #[arg(long, requires = "frames", value_parser = positive_finite)]
@@ -734,10 +743,15 @@ pub enum SimCommand {
         /// Frames to hold at each `steps` point after it settles.
         #[arg(long, default_value_t = 10)]
         settle_frames: u32,
-        /// Start the tip this far above (+) or below (−) its scene default height, µm
-        /// (tissue: 10 µm above the focal plane, clear of the section).
+        /// Start the tip this far above (+) or below (−) its start height, µm (tissue: in
+        /// focus, 1 µm above the section; see --plane-above-specimen-um).
         #[arg(long, default_value_t = 0.0)]
         focus_offset_um: f64,
+        /// Start with the focal plane, and the tip in it, this far above the specimen's top,
+        /// µm (default on a tissue section: 1, the start `calibrate`, `dissect` and `track`
+        /// use; on other scenes their own start).
+        #[arg(long)]
+        plane_above_specimen_um: Option<f64>,
         /// Output folder (must not exist, or be empty, unless --overwrite).
         #[arg(long)]
         out: PathBuf,

@@ -90,6 +90,7 @@ pub fn run(command: SimCommand) -> Result<()> {
             grid_points,
             settle_frames,
             focus_offset_um,
+            plane_above_specimen_um,
             out,
             overwrite,
         } => {
@@ -102,6 +103,7 @@ pub fn run(command: SimCommand) -> Result<()> {
                 grid_points,
                 settle_frames,
                 focus_offset_um,
+                plane_above_specimen_um,
             };
             record(&scene, &options, &out, overwrite)
         }
@@ -163,6 +165,32 @@ pub struct RecordOptions {
     pub settle_frames: u32,
     /// Start height change of the tip, µm.
     pub focus_offset_um: f64,
+    /// The focal plane and the tip this far above the specimen, µm (default: 1 µm on a tissue
+    /// section, [`TISSUE_PLANE_ABOVE_SPECIMEN_UM`]; elsewhere the scene's own start).
+    pub plane_above_specimen_um: Option<f64>,
+}
+
+/// The start height above a tissue section when none is given, µm: the start `calibrate` and
+/// `dissect` use (the tip in focus, clear of the section, which it would cut below its top).
+pub const TISSUE_PLANE_ABOVE_SPECIMEN_UM: f64 = 1.0;
+
+/// Puts the focal plane, and the tip in it, `above_um` above the specimen's top (the
+/// dissection scene's start); without a height, [`TISSUE_PLANE_ABOVE_SPECIMEN_UM`] on a tissue
+/// section and the scene's own start elsewhere. `flag` names the option in errors.
+pub(crate) fn start_above_specimen(config: &mut SimConfig, above_um: Option<f64>, flag: &str) -> Result<()> {
+    let above = match above_um {
+        Some(a) if !(a.is_finite() && a >= 0.0) => {
+            bail!("{flag} must be zero or a positive number of µm, not {a}")
+        }
+        Some(a) => a,
+        None if config.specimen.kind == mm_sim::config::SpecimenKind::Tissue => {
+            TISSUE_PLANE_ABOVE_SPECIMEN_UM
+        }
+        None => return Ok(()),
+    };
+    config.optics.focal_plane_z_um = config.specimen.thickness_um + above;
+    config.manipulator.start_focus_offset_um = 0.0;
+    Ok(())
 }
 
 /// `value` when absent or a finite positive number; otherwise an error naming the flag.
@@ -200,6 +228,11 @@ pub fn record(args: &SceneArgs, options: &RecordOptions, out_arg: &Path, overwri
         );
     }
     let (scene, mut config) = load_config(args)?;
+    start_above_specimen(
+        &mut config,
+        options.plane_above_specimen_um,
+        "--plane-above-specimen-um",
+    )?;
     config.manipulator.start_focus_offset_um += options.focus_offset_um;
     config.validate().context("--focus-offset-um")?;
     // Written atomically like a workflow's run folder: a recording that fails half way is

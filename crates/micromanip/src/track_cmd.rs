@@ -11,7 +11,7 @@ use anyhow::{bail, Context, Result};
 use mm_core::{Frame, Point2, Px, SimClock};
 use mm_rig::script::{MotionKind, MotionPlan};
 use mm_rig::ReplayCamera;
-use mm_workflow::follow::ToolKind;
+use mm_workflow::follow::{DetectorKind, ToolKind};
 use mm_workflow::track::{run_track, TrackConfig, TrackReport};
 use mm_workflow::{NoFocus, NoManipulator, Observers, RealTime, RecordedTruth, Rig, RigInfo, Run, Workflow};
 use serde::Deserialize;
@@ -23,7 +23,7 @@ use crate::observers;
 use crate::rigs::{RigChoice, RigSetup};
 use crate::run_folder::RunFolder;
 use crate::runner::{cancel_on_interrupt, conclude, failure_reason, flag_error, write_json};
-use crate::sim_cmd::positive;
+use crate::sim_cmd::{positive, start_above_specimen};
 
 /// Share of the smaller side of the view a default motion spans.
 const DEFAULT_MOTION_SHARE_OF_VIEW: f64 = 0.3;
@@ -51,10 +51,20 @@ fn read_truth_csv(path: &Path) -> Result<Vec<Point2<Px>>> {
         .collect()
 }
 
-/// Runs `track`.
 /// Frames per second of a recorded sequence that does not say.
 const DEFAULT_REPLAY_FPS: f64 = 30.0;
 
+/// The tool (`--tool`, else `rig_tool`) and the detector (`--detector`, else the tool's
+/// default, [`DetectorKind::default_for`]).
+fn tool_and_detector(args: &TrackArgs, rig_tool: ToolKind) -> (ToolKind, DetectorKind) {
+    let tool = args.tool.map_or(rig_tool, ToolKind::from);
+    let detector = args
+        .detector
+        .map_or(DetectorKind::default_for(tool), DetectorKind::from);
+    (tool, detector)
+}
+
+/// Runs `track`.
 pub fn run(args: &TrackArgs) -> Result<()> {
     let template = match &args.template {
         Some(p) => Some(read_frame(p)?),
@@ -68,13 +78,16 @@ pub fn run(args: &TrackArgs) -> Result<()> {
         .cloned()
         .collect();
     let mut config = TrackConfig {
-        detector: args.detector.into(),
-        tool: Some(args.tool.into()),
+        detector: DetectorKind::MotionCue,
+        tool: None,
         motion: None,
         frames: None,
     };
     let (report, folder, summary) = match (&args.frames, &args.sim, &args.rig) {
         (Some(dir), None, None) => {
+            let (tool, detector) = tool_and_detector(args, ToolKind::Steel);
+            config.tool = Some(tool);
+            config.detector = detector;
             config.validate(template.is_some()).map_err(flag_error)?;
             let meta: Option<serde_json::Value> = fs::read_to_string(dir.join("truth.json"))
                 .ok()
@@ -107,7 +120,7 @@ pub fn run(args: &TrackArgs) -> Result<()> {
             let info = RigInfo {
                 source: source.clone(),
                 um_per_px,
-                tool: ToolKind::from(args.tool),
+                tool,
                 tool_elevation_deg: None,
                 has_manipulator: false,
                 depth_of_field_um: None,
@@ -133,9 +146,21 @@ pub fn run(args: &TrackArgs) -> Result<()> {
         (None, scene, rig) if scene.is_some() || rig.is_some() => {
             let kind: MotionKind = args.motion.into();
             let choice = RigChoice::from_flags(rig.as_deref(), *scene, args.seed, args.config.as_deref())?;
-            let setup = RigSetup::load(&choice)?;
+            let mut setup = RigSetup::load(&choice)?;
+            if let Some(sim_config) = setup.sim_config_mut() {
+                // A tip far out of focus is `micromanip focus`'s job; tracking starts where
+                // `calibrate` and `dissect` do.
+                start_above_specimen(
+                    sim_config,
+                    args.plane_above_specimen_um,
+                    "--plane-above-specimen-um",
+                )?;
+            }
             inputs.extend(setup.inputs());
             let mut rig = setup.open(Vec::new())?.rig;
+            let (tool, detector) = tool_and_detector(args, rig.info().tool);
+            config.tool = Some(tool);
+            config.detector = detector;
             let format = mm_rig::Camera::format(rig.camera());
             let Some(um_per_px) = rig.info().um_per_px else {
                 bail!("a scripted motion is sized by the view: the rig needs its pixel size (pixel_size_um)");

@@ -182,6 +182,13 @@ fn check_square(run: &Run, label: &str) -> Vec<f64> {
         "{label}"
     );
     assert!(trace.iter().any(|row| row["segment"] == "D"));
+    // Every servo frame is timed (not the rows after it), and the report's distribution is theirs.
+    let times = common::check_loop_time(&run.out, &r["loop_time"]);
+    assert_eq!(
+        times.len() as u64,
+        r["frames"]["servo"].as_u64().unwrap(),
+        "{label}"
+    );
     let html = std::fs::read_to_string(run.out.join("report.html")).unwrap();
     for file in r["files"].as_array().unwrap() {
         assert!(

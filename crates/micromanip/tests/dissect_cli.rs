@@ -16,7 +16,7 @@
 
 mod common;
 
-use common::{micromanip, stderr, write};
+use common::{check_loop_time, micromanip, stderr, write};
 
 #[test]
 fn dissects_one_cell_on_the_tissue_scene() {
@@ -47,6 +47,13 @@ fn dissects_one_cell_on_the_tissue_scene() {
     let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
     let rows = trace.lines().count();
     assert!(rows > 100, "{rows} trace rows");
+    // Every control frame of the cut is timed, and the report's distribution is theirs.
+    let times = check_loop_time(&out, &report["loop_time"]);
+    assert_eq!(times.len(), rows - 1);
+    assert_eq!(
+        cell["loop_time"]["count"], report["loop_time"]["count"],
+        "one cut"
+    );
 }
 
 #[test]

@@ -37,7 +37,14 @@ fn a_recorded_track_replays_identically_and_a_changed_frame_is_found() {
         .map(|e| e.unwrap().path())
         .collect();
     names.sort();
-    assert_eq!(names.len(), 60, "one lossless frame per grabbed frame");
+    // The motion cue's seek comes before the 60 tracked frames.
+    let grabbed = report(&run)["frames"].as_u64().unwrap();
+    assert!(grabbed > 60, "{grabbed}");
+    assert_eq!(
+        names.len() as u64,
+        grabbed,
+        "one lossless frame per grabbed frame"
+    );
     let events = std::fs::read_to_string(run.join("record/events.jsonl")).unwrap();
     assert!(
         events.lines().count() > 60,

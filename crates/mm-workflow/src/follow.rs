@@ -7,8 +7,8 @@
 //! tracker's offset to the tip.
 //!
 //! At high magnification over a textured specimen (40x H&E tissue) the template would hold more
-//! tissue than needle, so there the tracker runs on the background-suppressed darkening image
-//! ([`Darkening`]) instead of the frame, and it restarts at the detection when two detections
+//! tissue than needle, so there the tracker follows a steel needle on the background-suppressed
+//! darkening image ([`Darkening`]) instead of the frame, and it restarts at the detection when two detections
 //! in a row disagree with it by more than [`RESTART_DISAGREEMENT_PX`] (the tissue tests in
 //! `mm-vision/tests/tracking_tissue.rs` measure this pipeline). For a cut, a second background
 //! learnt at the cutting focus alone takes over between [`TipFollower::relearn_background`]
@@ -38,6 +38,17 @@ pub enum DetectorKind {
 }
 
 impl DetectorKind {
+    /// The detector that finds this tool without being told: the motion cue for a steel
+    /// needle (the tool must move), the geometric detector for a glass pipette (the motion
+    /// cue's silhouette needs a tool darker than what it covers; a pipette near focus is a
+    /// phase object, bright and dark).
+    pub fn default_for(tool: ToolKind) -> Self {
+        match tool {
+            ToolKind::Steel => DetectorKind::MotionCue,
+            ToolKind::Glass => DetectorKind::Geometric,
+        }
+    }
+
     /// The name used on the command line and in reports.
     pub fn name(self) -> &'static str {
         match self {
@@ -122,7 +133,11 @@ pub struct FollowerSpec {
 
 impl FollowerSpec {
     /// The follower: background suppression at high magnification
-    /// ([`HIGH_MAGNIFICATION_MAX_UM_PER_PX`]) unless the detector is the template.
+    /// ([`HIGH_MAGNIFICATION_MAX_UM_PER_PX`]) for a steel needle, unless the detector is the
+    /// template. A glass pipette is tracked on the frame: it is no darker than what it covers
+    /// (bright lumen, dark rim), so its darkening `1 − G/B` keeps only part of it; on the
+    /// `pipette` scene (640x512, seeds 21–23) tracking on the frame gave 1.4–1.9 px mean error
+    /// against 1.8–2.3 px on the darkening (`docs/tracking.md`).
     pub fn build(&self, template: Option<&Frame>) -> Result<TipFollower> {
         let detector = self.detector.build(self.tool, self.um_per_px, template)?;
         let defaults = TrackerParams::default();
@@ -138,7 +153,11 @@ impl FollowerSpec {
             .um_per_px
             .is_some_and(|u| u <= HIGH_MAGNIFICATION_MAX_UM_PER_PX);
         let follower = TipFollower::new(detector, params);
-        if high_magnification && self.detector != DetectorKind::Template && !self.keep_first_template {
+        if high_magnification
+            && self.tool == ToolKind::Steel
+            && self.detector != DetectorKind::Template
+            && !self.keep_first_template
+        {
             follower.with_background_suppression()
         } else {
             Ok(follower)
@@ -179,6 +198,8 @@ pub struct TipFollower {
     relearning: bool,
     /// Width and height of the latest frame in `luma`.
     latest_size: Option<(u32, u32)>,
+    /// The frame the tracker started on last.
+    started_at_frame: Option<u64>,
 }
 
 impl std::fmt::Debug for TipFollower {
@@ -209,6 +230,7 @@ impl TipFollower {
             restarts: 0,
             relearning: false,
             latest_size: None,
+            started_at_frame: None,
         }
     }
 
@@ -310,6 +332,11 @@ impl TipFollower {
         self.tracker.is_some()
     }
 
+    /// The frame on which the detector last started the tracker (`None` before it has).
+    pub fn started_at_frame(&self) -> Option<u64> {
+        self.started_at_frame
+    }
+
     /// Takes the next frame.
     pub fn observe(&mut self, frame: &Frame) -> Result<FollowStep> {
         let time = frame.info.timestamp;
@@ -335,7 +362,16 @@ impl TipFollower {
         }
         let Some(tracker) = self.tracker.as_mut() else {
             if let Some(at) = detection {
-                self.tracker = Some(start(view, time, at, self.params)?);
+                match start(view, time, at, self.params) {
+                    Ok(tracker) => {
+                        self.tracker = Some(tracker);
+                        self.started_at_frame = Some(frame.info.index);
+                    }
+                    // The darkening is flat where its background has not yet seen the tool
+                    // move off (a single-frame detector's first frames): keep seeking.
+                    Err(VisionError::ConstantTemplate { .. }) if suppressing => {}
+                    Err(e) => return Err(e),
+                }
             }
             return Ok(FollowStep::Seeking);
         };

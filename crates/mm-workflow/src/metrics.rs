@@ -103,6 +103,50 @@ pub fn accuracy(estimates: &[Option<Point2<Px>>], truth: &[Point2<Px>], um_per_p
     }
 }
 
+/// Distribution of the per-frame loop time, µs: the vision (detector, darkening, tracker),
+/// the estimation (Kalman filter) and the control (the command computed and sent) of one
+/// frame, on the wall clock (monotonic, `mm_core::RealClock`), without the camera's grab
+/// (on the simulator: its rendering). Each workflow's trace has the per-frame value as
+/// `loop_time_us`. A measurement of this machine, not an evaluation against ground truth.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct LoopTime {
+    /// Frames timed.
+    pub count: usize,
+    /// Mean, µs.
+    pub mean_us: f64,
+    /// Median, µs.
+    pub p50_us: f64,
+    /// 95th percentile, µs.
+    pub p95_us: f64,
+    /// 99th percentile, µs.
+    pub p99_us: f64,
+    /// Largest, µs.
+    pub max_us: f64,
+}
+
+impl LoopTime {
+    /// The distribution of `times_us` (nearest-rank quantiles on the sorted values); `None`
+    /// when empty.
+    pub fn of(times_us: &[f64]) -> Option<Self> {
+        if times_us.is_empty() {
+            return None;
+        }
+        let mut sorted = times_us.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let n = sorted.len();
+        // Nearest rank: the smallest value with at least q·n values at or below it.
+        let at = |q: f64| sorted[((q * n as f64).ceil() as usize).clamp(1, n) - 1];
+        Some(Self {
+            count: n,
+            mean_us: sorted.iter().sum::<f64>() / n as f64,
+            p50_us: at(0.50),
+            p95_us: at(0.95),
+            p99_us: at(0.99),
+            max_us: sorted[n - 1],
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -139,5 +183,21 @@ mod tests {
         let m = accuracy(&est, &truth, 1.0);
         assert_eq!(m.frames_with_estimate, 2);
         assert_eq!(m.success[0].success_rate, 0.5);
+    }
+
+    #[test]
+    fn loop_time_quantiles_are_nearest_ranks() {
+        assert!(LoopTime::of(&[]).is_none());
+        // 1..=200 µs shuffled: the quantiles are the ranks themselves.
+        let times: Vec<f64> = (1..=200).map(|i| f64::from((i * 37) % 200 + 1)).collect();
+        let t = LoopTime::of(&times).unwrap();
+        assert_eq!(t.count, 200);
+        assert_eq!(
+            (t.p50_us, t.p95_us, t.p99_us, t.max_us),
+            (100.0, 190.0, 198.0, 200.0)
+        );
+        assert!((t.mean_us - 100.5).abs() < 1e-9);
+        let one = LoopTime::of(&[42.0]).unwrap();
+        assert_eq!((one.p50_us, one.p99_us, one.max_us), (42.0, 42.0, 42.0));
     }
 }

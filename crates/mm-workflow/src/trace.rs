@@ -42,6 +42,9 @@ pub struct TrackRow {
     pub true_x_px: Option<f64>,
     /// Ground truth, px.
     pub true_y_px: Option<f64>,
+    /// Time the frame's vision, estimation and control took, µs (wall clock, monotonic; not
+    /// the grab: the simulator's rendering).
+    pub loop_time_us: f64,
 }
 
 /// A control frame of a `dissect` cut.
@@ -85,8 +88,8 @@ pub struct DissectRow {
     pub true_y_px: Option<f64>,
     /// Tracker restarts so far.
     pub tracker_restarts: u64,
-    /// Time the frame's vision, estimation and control took, µs (wall clock, not the
-    /// simulator's rendering).
+    /// Time the frame's vision, estimation and control took, µs (wall clock, monotonic; not
+    /// the grab: the simulator's rendering).
     pub loop_time_us: f64,
 }
 
@@ -139,6 +142,9 @@ pub struct DftsRow {
     pub u_y_um_per_s: Option<f64>,
     /// The velocity commanded, µm/s.
     pub u_z_um_per_s: Option<f64>,
+    /// Time the servo frame's vision, estimation and control took, µs (wall clock, monotonic;
+    /// not the grab: the simulator's rendering); empty on the rows after the servo.
+    pub loop_time_us: Option<f64>,
 }
 
 /// What the DFTS reference is doing in a frame.
@@ -186,6 +192,7 @@ impl DftsRow {
             u_x_um_per_s: None,
             u_y_um_per_s: None,
             u_z_um_per_s: None,
+            loop_time_us: None,
         }
     }
 }

@@ -4,16 +4,25 @@
 //! The frames come from any camera: the simulator (the tool moving by a scripted motion), a
 //! real camera (the tool moved by hand or by a motion plan), or a recording (no manipulator).
 //! The run ends when the camera has no more frames, after the configured number, or on a stop.
+//!
+//! With the motion cue and a scripted motion, the tool first seeks as `calibrate` does
+//! ([`Run::seek`]: a small square about where it is, until the detector has found the tip, then
+//! back), so the scripted motion is tracked from its first frame whichever way it goes (even
+//! `still`). A single-frame detector (geometric, template) needs no seek. Every tracking frame's
+//! loop time (the follower and the scripted command, not the grab) is in the trace and, as a
+//! distribution, in the report.
 
-use mm_core::{Frame, Point2, Px};
+use mm_core::{Clock, Frame, Point2, Px, RealClock, Timestamp};
 use mm_rig::script::{MotionPlan, MotionScript};
 use mm_rig::{Camera, Focus, Manipulator, RigErrorKind};
 use serde::{Deserialize, Serialize};
 
+use crate::calibrate::field_of_view;
 use crate::config::{positive, ConfigError};
 use crate::event::{AbortCause, DeviceRole, Ending, Phase, ProgressUnit, TipState};
-use crate::follow::{DetectorKind, FollowStep, FollowerSpec, ToolKind};
-use crate::metrics::{accuracy, AccuracyMetrics};
+use crate::follow::{DetectorKind, FollowStep, FollowerSpec, TipFollower, ToolKind};
+use crate::metrics::{accuracy, AccuracyMetrics, LoopTime};
+use crate::moves::SEEK_SQUARE_SHARE_OF_VIEW;
 use crate::run::{Abort, Run};
 use crate::trace::{TraceRow, TrackRow};
 
@@ -77,9 +86,11 @@ pub struct TrackReport {
     pub detector: &'static str,
     /// The frame the tracker started on.
     pub found_at_frame: Option<u64>,
-    /// Frames processed.
+    /// Frames processed, the seek's included.
     pub frames: u64,
-    /// Frames before the tracker started.
+    /// Frames before tracking: the seek's (the motion cue with a manipulator: the tool makes
+    /// a small square until the tip is found, and goes back), or those before the detector
+    /// found the tip.
     pub frames_seeking: u64,
     /// Frames the tracker had lost the tip.
     pub frames_lost: u64,
@@ -91,13 +102,15 @@ pub struct TrackReport {
     pub measured: Option<AccuracyMetrics>,
     /// The Kalman estimates against ground truth.
     pub filtered: Option<AccuracyMetrics>,
+    /// The tracking frames' loop time (trace column `loop_time_us`).
+    pub loop_time: Option<LoopTime>,
     /// How the run ended.
     pub ending: Ending,
     /// What the figures mean.
     pub notes: &'static str,
 }
 
-const NOTES: &str = "errors against ground truth over the tracked frames; lost frames count as failures in the success rates; orthogonal: distance to the polyline of true tips";
+const NOTES: &str = "errors against ground truth over the tracked frames; lost frames count as failures in the success rates; orthogonal: distance to the polyline of true tips; loop_time: wall-clock (monotonic) time per tracking frame of the vision and estimation (the follower: detector, darkening, NCC tracker, Kalman) and the control (the scripted command: status, next command, send), without the grab (the simulator's rendering)";
 
 /// Whether an abort is the camera's normal end (a recording has no more frames).
 fn is_end_of_stream(abort: &Abort) -> bool {
@@ -130,6 +143,7 @@ pub fn run_track<C: Camera, M: Manipulator, F: Focus>(
         um_per_px: info.um_per_px.unwrap_or(f64::NAN),
         measured: None,
         filtered: None,
+        loop_time: None,
         ending: Ending::Completed,
         notes: NOTES,
     };
@@ -137,6 +151,7 @@ pub fn run_track<C: Camera, M: Manipulator, F: Focus>(
     let result = body(run, config, template, &mut report, &mut samples);
     report.ending = run.finish(result);
     report.tracker_restarts = run.follower().map_or(0, |f| f.restarts());
+    report.loop_time = LoopTime::of(&samples.loop_times_us);
     if !samples.truth.is_empty() {
         let upp = report.um_per_px;
         report.measured = Some(accuracy(&samples.measured, &samples.truth, upp));
@@ -145,12 +160,18 @@ pub fn run_track<C: Camera, M: Manipulator, F: Focus>(
     Ok(report)
 }
 
-/// Tracked frames with ground truth.
+/// Tracked frames with ground truth, and every tracking frame's loop time.
 #[derive(Default)]
 struct Samples {
     measured: Vec<Option<Point2<Px>>>,
     filtered: Vec<Option<Point2<Px>>>,
     truth: Vec<Point2<Px>>,
+    loop_times_us: Vec<f64>,
+}
+
+/// Microseconds on `wall` since `since`.
+fn elapsed_us(wall: &RealClock, since: Timestamp) -> f64 {
+    wall.now().saturating_since(since).as_secs_f64() * 1e6
 }
 
 fn body<C: Camera, M: Manipulator, F: Focus>(
@@ -171,28 +192,55 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
         template,
     )?;
     let fps = 1.0 / run.frame_interval_s();
+    let moving = config.motion.is_some() && info.has_manipulator;
+    if moving && config.detector == DetectorKind::MotionCue {
+        // The motion cue needs the tool to move: as `calibrate` does, a small square about
+        // where the tool is until the detector has found the tip, then back (`Run::seek`).
+        let (view_um, _) = field_of_view(run)?;
+        let view_min_um = view_um.width_um.min(view_um.height_um);
+        run.speed_um_per_s = view_min_um / 2.0;
+        let start = run.position()?;
+        run.set_phase(Phase::Seek);
+        run.seek(start, SEEK_SQUARE_SHARE_OF_VIEW * view_min_um)?;
+        report.frames_seeking = run.frames();
+        report.found_at_frame = run.follower().and_then(TipFollower::started_at_frame);
+        run.info(format!(
+            "{} found the tip at frame {} while seeking; tracking from frame {}",
+            report.detector,
+            report.found_at_frame.unwrap_or(run.frame.info.index),
+            run.frame.info.index + 1
+        ));
+    }
     let mut script = match &config.motion {
-        Some(plan) if info.has_manipulator => Some(MotionScript::new(*plan, run.position()?)),
+        Some(plan) if moving => Some(MotionScript::new(*plan, run.position()?)),
         _ => None,
     };
     run.set_phase(Phase::Tracking);
+    let wall = RealClock::new();
     let mut index = 0u64;
     loop {
         if config.frames.is_some_and(|n| index >= n) {
             break;
         }
+        // The loop time: the control (the scripted command) and, after the grab, the vision
+        // and estimation (the follower), on the wall clock.
+        let control_started = wall.now();
         if let Some(s) = script.as_mut() {
             let status = run.status()?;
             if let Some(command) = s.next(index, fps, &status) {
                 run.send(command)?;
             }
         }
+        let control_us = elapsed_us(&wall, control_started);
         match run.grab() {
             Ok(()) => {}
             Err(e) if is_end_of_stream(&e) => break,
             Err(e) => return Err(e),
         }
+        let vision_started = wall.now();
         let step = run.follow_latest()?;
+        let loop_time_us = control_us + elapsed_us(&wall, vision_started);
+        samples.loop_times_us.push(loop_time_us);
         let frame = run.frame.info.index;
         let truth = run.true_tip().map(|t| t.image_px);
         let mut row = TrackRow {
@@ -206,6 +254,7 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
             filtered_y_px: None,
             true_x_px: truth.map(|t| t.x),
             true_y_px: truth.map(|t| t.y),
+            loop_time_us,
         };
         match step {
             FollowStep::Seeking => {
@@ -240,7 +289,7 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
         }
         run.emit(crate::event::Event::Trace(TraceRow::Track(row)));
         index += 1;
-        report.frames = index;
+        report.frames = run.frames();
         if index.is_multiple_of(PROGRESS_EVERY) {
             run.progress(index, config.frames.unwrap_or(index), ProgressUnit::Frames);
         }

@@ -453,6 +453,7 @@ impl DftsReport {
             paper_fig11_mean_orthogonal_px: report::PAPER_FIG11_PX,
             frames: report::FrameCounts::default(),
             time_s: report::Times::default(),
+            loop_time: None,
             ending: Ending::Completed,
             notes: report::NOTES,
             records: Vec::new(),

@@ -10,6 +10,7 @@ use super::path::PathSummary;
 use super::DftsConfig;
 use crate::event::Ending;
 use crate::event::TipState;
+use crate::metrics::LoopTime;
 use crate::run::Run;
 use crate::trace::{DftsRow, DftsStage, SegmentId};
 
@@ -17,7 +18,7 @@ use crate::trace::{DftsRow, DftsStage, SegmentId};
 pub const PAPER_FIG11_PX: [(&str, f64); 4] = [("A", 0.31), ("B", 0.41), ("C", 0.23), ("D", 0.26)];
 
 /// What the figures mean.
-pub const NOTES: &str = "per segment, over the frames its reference (moving or dwelling at its end) is in force: tracked_to_path = tracked tip to the segment's line (the DFTS paper's Fig. 11 measure); tracking_error = tracked minus true tip across the segment (ground truth); path_error = true tip to the segment's line (ground truth); µm at the nominal pixel size. Ground truth is for evaluation only.";
+pub const NOTES: &str = "per segment, over the frames its reference (moving or dwelling at its end) is in force: tracked_to_path = tracked tip to the segment's line (the DFTS paper's Fig. 11 measure); tracking_error = tracked minus true tip across the segment (ground truth); path_error = true tip to the segment's line (ground truth); µm at the nominal pixel size. Ground truth is for evaluation only.; loop_time: wall-clock (monotonic) time per servo frame of the vision and estimation (the follower: NCC tracker, Kalman), the depth compensation and the control (status, MPC or servo command, send), without the grab (the simulator's rendering)";
 
 /// Ground truth at detection.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -287,6 +288,8 @@ pub struct DftsReport {
     pub frames: FrameCounts,
     /// Times.
     pub time_s: Times,
+    /// The servo frames' loop time (trace column `loop_time_us`).
+    pub loop_time: Option<LoopTime>,
     /// How the run ended.
     pub ending: Ending,
     /// What the figures mean.
@@ -364,6 +367,8 @@ impl DftsReport {
                 .count(),
             traced: self.records.len(),
         };
+        let loop_times_us: Vec<f64> = self.records.iter().filter_map(|r| r.loop_time_us).collect();
+        self.loop_time = LoopTime::of(&loop_times_us);
         self.time_s = Times {
             simulated: run.frame.info.timestamp.as_secs_f64(),
             servo_simulated: servo as f64 * dt_s,

@@ -2,7 +2,7 @@
 
 use mm_calib::{Calibration, PixelScale};
 use mm_control::{DepthCompensationParams, DepthCompensator, DepthMethod, MpcParams};
-use mm_core::{Point2, Point3, Px, Um, Vector2, Vector3};
+use mm_core::{Clock, Point2, Point3, Px, RealClock, Um, Vector2, Vector3};
 use mm_rig::{Camera, Command, Focus, Manipulator, MotionLimits, Workspace};
 use mm_vision::tracker::TrackState;
 
@@ -314,8 +314,12 @@ pub(super) fn servo<C: Camera, M: Manipulator, F: Focus>(
     let last = reference.len() - 1;
     let mut current_leg = None;
     let total = reference.len() as u64;
+    let wall = RealClock::new();
     for (k, sample) in reference.iter().enumerate() {
-        let step = run.step()?;
+        run.grab()?;
+        // The loop time: from the grabbed frame to the command sent.
+        let started = wall.now();
+        let step = run.follow_latest()?;
         let (from, to) = line_of(sample.leg);
         let stage = if sample.dwell {
             DftsStage::Dwell
@@ -420,6 +424,7 @@ pub(super) fn servo<C: Camera, M: Manipulator, F: Focus>(
         let sent = run.send(Command::Velocity {
             velocity_um_per_s: command,
         });
+        row.loop_time_us = Some(wall.now().saturating_since(started).as_secs_f64() * 1e6);
         push(run, report, row);
         if let Err(e) = sent {
             report.last_servo_frame = Some(run.frame.clone());

@@ -66,7 +66,7 @@ use self::plan::{
     automatic_candidates, plan_cuts, started_across_shank, trial_plan, CutGeometry, PlannedCuts,
     MIN_TURN_RADIUS_UM, NEEDLE_WIDTH_UM,
 };
-use self::report::{CalibrationSummary, Refusal, SlotSummary, NOTES};
+use self::report::{CalibrationSummary, LoopTime, Refusal, SlotSummary, NOTES};
 use crate::calibrate::{affine_calibration, AffineCalibrationParams};
 use crate::config::ConfigError;
 use crate::event::{Ending, Event, Phase, PlannedPath, ProgressUnit};
@@ -186,6 +186,8 @@ pub fn run_dissect<C: Camera, M: Manipulator, F: Focus>(
         error_traces: Vec::new(),
         grooves: None,
         true_labels: None,
+        loop_time: None,
+        loop_times_us: Vec::new(),
     };
     let result = body(run, config, masks, &mut report);
     report.ending = run.finish(result);
@@ -231,6 +233,7 @@ fn conclude<C: Camera, M: Manipulator, F: Focus>(run: &mut Run<'_, C, M, F>, rep
         .collect();
     report.mean_of_path_error_means_um =
         (!means.is_empty()).then(|| means.iter().sum::<f64>() / means.len() as f64);
+    report.loop_time = LoopTime::of(&report.loop_times_us);
 }
 
 /// What the planning step made of the section.
@@ -467,6 +470,7 @@ fn body<C: Camera, M: Manipulator, F: Focus>(
             outcome: cell_report.outcome.clone(),
             path_error_mean_um: cell_report.path_error_um.map(|s| s.mean),
         });
+        report.loop_times_us.extend_from_slice(&lap.loop_times_us);
         report.cells.push(cell_report);
         report.error_traces.push(lap.trace);
         run.progress(index as u64 + 1, count as u64, ProgressUnit::Cells);

@@ -6,6 +6,8 @@ use mm_core::{Frame, LabelImage};
 use mm_plan::Plan;
 use serde::Serialize;
 
+pub use crate::metrics::LoopTime;
+
 use super::config::DissectConfig;
 use crate::event::Ending;
 use crate::servo::PathController;
@@ -39,37 +41,6 @@ impl SignedStats {
             mean: values.iter().sum::<f64>() / values.len() as f64,
             min,
             max,
-        })
-    }
-}
-
-/// Distribution of the per-frame loop time (vision, estimation, control), µs.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct LoopTime {
-    /// Frames timed.
-    pub count: usize,
-    /// Median, µs.
-    pub median_us: f64,
-    /// 99th percentile, µs.
-    pub p99_us: f64,
-    /// Largest, µs.
-    pub max_us: f64,
-}
-
-impl LoopTime {
-    /// The distribution of `times_us`; `None` when empty.
-    pub fn of(times_us: &[f64]) -> Option<Self> {
-        if times_us.is_empty() {
-            return None;
-        }
-        let mut sorted = times_us.to_vec();
-        sorted.sort_by(f64::total_cmp);
-        let at = |q: f64| sorted[((q * (sorted.len() - 1) as f64).round() as usize).min(sorted.len() - 1)];
-        Some(Self {
-            count: sorted.len(),
-            median_us: at(0.5),
-            p99_us: at(0.99),
-            max_us: sorted[sorted.len() - 1],
         })
     }
 }
@@ -196,6 +167,9 @@ pub struct DissectReport {
     pub success_rate_of_selected: f64,
     /// Mean of the per-cell path error means, µm.
     pub mean_of_path_error_means_um: Option<f64>,
+    /// The loop time over every cut's frames (trace column `loop_time_us`; per cut in
+    /// `cells`).
+    pub loop_time: Option<LoopTime>,
     /// Frames grabbed.
     pub frames: u64,
     /// Frames where the tracker had lost the tip.
@@ -226,6 +200,9 @@ pub struct DissectReport {
     /// The true labels (ground truth).
     #[serde(skip)]
     pub true_labels: Option<LabelImage>,
+    /// Every cut's loop times, µs, in order.
+    #[serde(skip)]
+    pub loop_times_us: Vec<f64>,
 }
 
 /// What the report's figures mean.
