@@ -425,7 +425,7 @@ pub struct TrackArgs {
     pub tool: Option<ToolArg>,
     /// Frame rate of a recorded sequence without truth.json, for timestamps (default 30; a
     /// sequence's truth.json gives its own).
-    #[arg(long, requires = "frames", value_parser = positive_finite)]
+    #[arg(long, requires = "frames", conflicts_with_all = ["sim", "rig"], value_parser = positive_finite)]
     pub fps: Option<f64>,
     /// Record every frame and event into the run folder's `record/` (for `micromanip replay`;
     /// large: a lossless PNG per frame).

@@ -188,5 +188,19 @@ fn run_stack(args: &FocusArgs, dir: &Path) -> Result<()> {
     json["tool"] =
         serde_json::Value::String(mm_workflow::follow::ToolKind::from(args.tool).name().to_owned());
     println!("{json}");
+    if choice.shape == "flat" {
+        let (lo, hi) = choice
+            .scores
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &s| {
+                (lo.min(s), hi.max(s))
+            });
+        bail!(
+            "no plane of {} is in focus: the best score ({hi:.4}) is less than {} times the lowest ({lo:.4}), \
+             so the curve is flat (identical planes, or a stack that never reaches focus)",
+            dir.display(),
+            mm_control::MIN_PEAK_PROMINENCE
+        );
+    }
     Ok(())
 }

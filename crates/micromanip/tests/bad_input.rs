@@ -740,3 +740,297 @@ fn every_commands_help_lists_the_files_it_writes() {
         }
     }
 }
+
+/// Renders one simulator frame of `scene` (seed `seed`) to `path`.
+fn render(scene: &str, seed: &str, path: &Path) {
+    let o = micromanip(&[
+        "sim",
+        "render",
+        "--scene",
+        scene,
+        "--seed",
+        seed,
+        "--out",
+        s(path),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn a_stack_of_identical_planes_has_no_focus() {
+    let dir = tempfile::tempdir().unwrap();
+    let stack = dir.path().join("stack");
+    fs::create_dir(&stack).unwrap();
+    render("dfts", "1", &stack.join("z_0.png"));
+    for i in 1..5 {
+        fs::copy(stack.join("z_0.png"), stack.join(format!("z_{i}.png"))).unwrap();
+    }
+    let o = micromanip(&["focus", "--stack", s(&stack)]);
+    assert_refused(&o, &["no plane of", "is in focus", "flat", s(&stack)]);
+    let choice: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(choice["shape"], "flat", "{choice}");
+}
+
+#[test]
+fn a_focus_search_far_beyond_its_range_says_it_found_no_focus() {
+    // 4999 µm from focus at 5x: the search sees noise only. It used to end "Converged" 5 mm
+    // from focus with exit 0.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("far");
+    let o = micromanip(&[
+        "focus",
+        "--sim",
+        "dfts",
+        "--start-offset-um",
+        "4999",
+        "--out",
+        s(&out),
+    ]);
+    assert_refused(&o, &["stopped during focus", "no focus found"]);
+    assert!(out.join("FAILED").is_file(), "no FAILED marker");
+    let report: serde_json::Value =
+        serde_json::from_slice(&fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["stop_reason"], "NoPeak", "{report}");
+    assert_eq!(report["ending"]["status"], "stopped", "{report}");
+    // The simulator's truth agrees that this was no focus.
+    assert_eq!(report["truth"]["within_half_depth_of_field"], false, "{report}");
+}
+
+#[test]
+fn detect_tip_refuses_a_candidate_below_the_confidence_floor() {
+    // The tissue scene's tip starts 10 µm out of focus: the geometric detector's best
+    // candidate is elsewhere with a confidence near zero. It used to be printed with exit 0.
+    let dir = tempfile::tempdir().unwrap();
+    let frame = dir.path().join("t.png");
+    render("tissue", "3", &frame);
+    let o = micromanip(&["detect-tip", "--image", s(&frame)]);
+    assert_refused(
+        &o,
+        &["no tool tip found", "below --min-confidence 0.3", s(&frame)],
+    );
+    assert!(stdout(&o).is_empty(), "a refused tip printed: {}", stdout(&o));
+    // In focus, the same command finds it and says so.
+    let pipette = dir.path().join("p.png");
+    render("dfts", "3", &pipette);
+    let o = micromanip(&["detect-tip", "--image", s(&pipette)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let tip: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(tip["status"], "found", "{tip}");
+}
+
+#[test]
+fn negative_numbers_reach_the_checks_of_their_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x");
+    // Parsed as values and refused by the flag's own range (clap alone called `-1` an
+    // unexpected argument).
+    let o = micromanip(&["track", "--sim", "dfts", "--seed", "-1", "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("invalid value '-1' for '--seed"),
+        "{}",
+        stderr(&o)
+    );
+    let o = micromanip(&[
+        "track",
+        "--frames",
+        s(dir.path()),
+        "--fps",
+        "-5",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("'-5' for '--fps") && stderr(&o).contains("above zero"),
+        "{}",
+        stderr(&o)
+    );
+    // A negative value where it makes sense is taken: a focal plane below the start.
+    let o = micromanip(&[
+        "sim",
+        "render",
+        "--scene",
+        "dfts",
+        "--focus-offset-um",
+        "-3",
+        "--out",
+        s(&dir.path().join("f.png")),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_only(dir.path(), &["f.png"]);
+}
+
+#[test]
+fn fps_is_only_for_a_recorded_sequence() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x");
+    for source in [&["--sim", "dfts"][..], &[][..]] {
+        let mut args = vec!["track"];
+        args.extend_from_slice(source);
+        args.extend(["--fps", "5", "--count", "3", "--out", s(&out)]);
+        let o = micromanip(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains("--fps"), "{args:?}: {}", stderr(&o));
+    }
+    assert_only(dir.path(), &[]);
+}
+
+#[test]
+fn a_recording_too_long_for_the_disk_is_refused_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rec");
+    let o = micromanip(&[
+        "sim",
+        "record",
+        "--scene",
+        "dfts",
+        "--frames",
+        "100000000000",
+        "--out",
+        s(&out),
+    ]);
+    assert_refused(&o, &["--frames 100000000000", "at most 108000 frames"]);
+    assert_only(dir.path(), &[]);
+}
+
+#[test]
+fn the_embryo_scene_lists_its_keys() {
+    let o = micromanip(&["sim", "config", "--scene", "embryo"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    assert!(text.contains("scene \"embryo\""), "{text}");
+    // Its keys parse back as a config (`sim config --config` checks a file and prints it)...
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(dir.path(), "embryo.toml", &text);
+    let o = micromanip(&["sim", "config", "--scene", "embryo", "--config", &cfg]);
+    assert!(
+        o.status.success(),
+        "the listed keys are not all accepted: {}",
+        stderr(&o)
+    );
+    assert_eq!(stdout(&o), text, "the same configuration printed back");
+    // ...and a key that is not one of them is refused, named.
+    let bad = write(dir.path(), "bad.toml", &format!("{text}\nbogus_key = 1\n"));
+    let o = micromanip(&["sim", "config", "--scene", "embryo", "--config", &bad]);
+    assert_refused(&o, &["bogus_key"]);
+}
+
+#[test]
+fn a_config_error_is_printed_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write(dir.path(), "bad.toml", "[camera]\nbogus = 1\n");
+    let o = micromanip(&[
+        "sim",
+        "render",
+        "--scene",
+        "tissue",
+        "--config",
+        &cfg,
+        "--out",
+        s(&dir.path().join("f.png")),
+    ]);
+    assert_refused(&o, &["unknown key camera.bogus", "bad.toml"]);
+    assert_eq!(
+        stderr(&o).matches("unknown key camera.bogus").count(),
+        1,
+        "{}",
+        stderr(&o)
+    );
+    assert_only(dir.path(), &["bad.toml"]);
+}
+
+/// Cuts `path` short after its PNG header, so the size is read at open and the pixels fail
+/// when the frame is decoded.
+fn break_png_body(path: &Path) {
+    let bytes = fs::read(path).unwrap();
+    fs::write(path, &bytes[..64.min(bytes.len())]).unwrap();
+}
+
+#[test]
+fn a_bad_frame_mid_sequence_marks_the_run_failed_and_keeps_the_rows_before_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let small = write(
+        dir.path(),
+        "small.toml",
+        "[camera]\nwidth_px = 320\nheight_px = 256\n",
+    );
+    let rec = dir.path().join("rec");
+    let o = micromanip(&[
+        "sim",
+        "record",
+        "--scene",
+        "dfts",
+        "--config",
+        &small,
+        "--motion",
+        "line",
+        "--frames",
+        "40",
+        "--out",
+        s(&rec),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut frames: Vec<PathBuf> = fs::read_dir(&rec)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    frames.sort();
+    assert_eq!(frames.len(), 40, "{frames:?}");
+    let broken = frames[30].clone();
+    break_png_body(&broken);
+    let name = broken.file_name().unwrap().to_str().unwrap().to_owned();
+
+    // track: stops at the broken frame, the folder is marked, its trace ends on whole rows.
+    let out = dir.path().join("track");
+    let o = micromanip(&[
+        "track",
+        "--frames",
+        s(&rec),
+        "--detector",
+        "geometric",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains(&name), "{}", stderr(&o));
+    let failed = fs::read_to_string(out.join("FAILED")).unwrap();
+    assert!(failed.contains(&name), "FAILED says: {failed}");
+    let trace = fs::read_to_string(out.join("trace.csv")).unwrap();
+    assert!(trace.ends_with('\n'), "a half-written last row");
+    let rows: Vec<&str> = trace.lines().collect();
+    let columns = rows[0].split(',').count();
+    assert!(
+        rows.iter().all(|r| r.split(',').count() == columns),
+        "ragged rows"
+    );
+    assert!(
+        (10..=31).contains(&(rows.len() - 1)),
+        "{} rows before frame 30 broke",
+        rows.len() - 1
+    );
+
+    // deform: the same for frames.csv.
+    let mut csv = String::from("d_um\n");
+    for i in 0..40 {
+        csv += &format!("{i}\n");
+    }
+    let d = write(dir.path(), "d.csv", &csv);
+    let out = dir.path().join("deform");
+    let o = micromanip(&[
+        "deform",
+        "--frames",
+        s(&rec),
+        "--displacements",
+        &d,
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains(&name), "{}", stderr(&o));
+    assert!(fs::read_to_string(out.join("FAILED")).unwrap().contains(&name));
+    if let Ok(text) = fs::read_to_string(out.join("frames.csv")) {
+        assert!(text.is_empty() || text.ends_with('\n'), "a half-written last row");
+    }
+}

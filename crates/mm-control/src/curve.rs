@@ -129,6 +129,10 @@ pub enum CurveShape {
     Peak,
     /// A phase object's dip between two peaks (only with [`ToolOptics::Phase`]).
     Dip(Dip),
+    /// No plane stands out: the highest score is less than [`crate::MIN_PEAK_PROMINENCE`]
+    /// times the lowest (identical planes, or a stack that never reaches focus). The index is
+    /// the highest score's, and it is not a focus.
+    Flat,
 }
 
 /// The plane a focus stack is best focused at, and why.
@@ -165,9 +169,12 @@ pub fn choose_plane(scores: &[f64], optics: ToolOptics) -> Result<PlaneChoice, C
             });
         }
     }
+    // The same criterion as a focus search's (`StopReason::NoPeak`).
+    let lowest = scores.iter().copied().fold(f64::INFINITY, f64::min);
+    let flat = !(scores[peak] > 0.0 && scores[peak] >= crate::MIN_PEAK_PROMINENCE * lowest.max(0.0));
     Ok(PlaneChoice {
         index: peak,
-        shape: CurveShape::Peak,
+        shape: if flat { CurveShape::Flat } else { CurveShape::Peak },
     })
 }
 
@@ -301,6 +308,22 @@ mod tests {
             find_dip(&[1.0, 0.3, 0.9], DipParams::default()).map(|d| d.index),
             Some(1)
         );
+    }
+
+    #[test]
+    fn a_curve_without_a_prominent_best_is_flat_not_a_peak() {
+        let flat =
+            |scores: &[f64]| choose_plane(scores, ToolOptics::Opaque).unwrap().shape == CurveShape::Flat;
+        // Identical planes, noise (1.3x), zero everywhere: no focus.
+        assert!(flat(&[5.0; 6]));
+        assert!(flat(&[1.0, 1.1, 1.3, 1.2, 1.05]));
+        assert!(flat(&[0.0, 0.0, 0.0]));
+        assert!(flat(&[4.0]));
+        // Twice the lowest is enough; the real stack0 curve is 5x.
+        assert!(!flat(&[1.0, 1.5, 2.0, 1.2]));
+        assert!(!flat(&[0.0, 0.5, 0.1]));
+        let c = choose_plane(&[1.0, 1.2, 1.1], ToolOptics::Phase).unwrap();
+        assert_eq!((c.index, c.shape), (1, CurveShape::Flat));
     }
 
     #[test]

@@ -395,7 +395,7 @@ fn motion_cue<C: Camera, M: Manipulator, F: Focus>(
 pub struct StackChoice {
     /// The plane chosen, from 0.
     pub plane: usize,
-    /// `peak`, or `dip (…)` for a phase object.
+    /// `peak`, `dip (…)` for a phase object, or `flat` when no plane stands out (not a focus).
     pub shape: String,
     /// The measure's name.
     pub measure: &'static str,
@@ -448,6 +448,7 @@ pub fn choose_stack_plane(
     let shape = match choice.shape {
         CurveShape::Peak => "peak".to_owned(),
         CurveShape::Dip(d) => format!("dip ({d:?})"),
+        CurveShape::Flat => "flat".to_owned(),
     };
     Ok(StackChoice {
         plane: choice.index,
