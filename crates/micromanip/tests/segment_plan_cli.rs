@@ -131,28 +131,36 @@ fn plans_paths_around_segmented_sim_cells_in_px_and_um() {
     assert!(o.status.success(), "{}", stderr(&o));
     let o = micromanip(&["segment", "--image", &path("t.png"), "--out", &path("labels.png")]);
     assert!(o.status.success(), "{}", stderr(&o));
-    // A calibration of the simulated 40x rig (the image's own scale: plan refuses an
-    // --um-per-px that contradicts the calibration's), to exercise the µm output.
-    let small = common::write(
+    // A calibration at the image's own scale (plan refuses an --um-per-px that contradicts
+    // it), rotated 30° and offset, written here rather than measured: this test is about
+    // plan's µm output, `calibrate` has its own tests.
+    let (scale, angle) = (0.203125_f64, 30f64.to_radians());
+    let m = [
+        [scale * angle.cos(), -scale * angle.sin()],
+        [scale * angle.sin(), scale * angle.cos()],
+    ];
+    let t = [12000.0, 11000.0];
+    let inv = [
+        [angle.cos() / scale, angle.sin() / scale],
+        [-angle.sin() / scale, angle.cos() / scale],
+    ];
+    let inv_t = [
+        -(inv[0][0] * t[0] + inv[0][1] * t[1]),
+        -(inv[1][0] * t[0] + inv[1][1] * t[1]),
+    ];
+    let calib = common::write(
         dir.path(),
-        "small.toml",
-        "[camera]\nwidth_px = 640\nheight_px = 512\n",
+        "calib.toml",
+        &format!(
+            "format_version = 1\nmethod = \"AFFINE\"\ndate = \"2026-12-22\"\npoints = 16\ninliers = 16\n\
+             magnification = 40.0\num_per_px = {scale}\nmeasured_um_per_px = {scale}\nrobot_z_um = 12500.0\n\
+             [robot_from_image]\nmatrix = [[{}, {}], [{}, {}]]\ntranslation = [{}, {}]\n\
+             [image_from_robot]\nmatrix = [[{}, {}], [{}, {}]]\ntranslation = [{}, {}]\n\
+             [residuals_um]\ncount = 16\nmean = 0.05\nmedian = 0.05\nq1 = 0.03\nq3 = 0.07\nmin = 0.01\nmax = 0.1\nrms = 0.06\n",
+            m[0][0], m[0][1], m[1][0], m[1][1], t[0], t[1],
+            inv[0][0], inv[0][1], inv[1][0], inv[1][1], inv_t[0], inv_t[1],
+        ),
     );
-    let o = micromanip(&[
-        "calibrate",
-        "--sim",
-        "tissue",
-        "--settle-frames",
-        "3",
-        "--average-frames",
-        "1",
-        "--config",
-        &small,
-        "--out",
-        &path("cal"),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let calib = path("cal/calib.toml");
     let o = micromanip(&[
         "plan",
         "--image",
@@ -181,6 +189,18 @@ fn plans_paths_around_segmented_sim_cells_in_px_and_um() {
         first.split(',').all(|f| !f.is_empty()),
         "µm columns filled with --calib: {first}"
     );
+    // Every point's µm is the calibration's map of its px.
+    for row in csv.lines().skip(1) {
+        let v: Vec<f64> = row.split(',').skip(3).map(|f| f.parse().unwrap()).collect();
+        let (x, y) = (
+            m[0][0] * v[0] + m[0][1] * v[1] + t[0],
+            m[1][0] * v[0] + m[1][1] * v[1] + t[1],
+        );
+        assert!(
+            (x - v[2]).abs() < 1e-6 && (y - v[3]).abs() < 1e-6,
+            "{row}: expected ({x}, {y}) µm"
+        );
+    }
     assert!(dir.path().join("plan/overlay.png").is_file());
 
     // Selecting every cell of packed tissue refuses them with reasons, never silently.
