@@ -220,7 +220,10 @@ mod tests {
             for (p, want) in expected.iter().enumerate() {
                 let (v, u) = (p / 8, p % 8);
                 let got = f64::from(batch[v][u][lane]) / (8.0 * aan_divisor(v) * aan_divisor(u));
-                assert!((got - want).abs() < 2e-3, "lane {lane} coefficient ({v},{u}): {got} vs {want}");
+                assert!(
+                    (got - want).abs() < 2e-3,
+                    "lane {lane} coefficient ({v},{u}): {got} vs {want}"
+                );
             }
         }
     }

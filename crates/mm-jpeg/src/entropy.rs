@@ -1,5 +1,7 @@
 //! Huffman coding of quantised blocks (T.81 F.1.2) into a byte-stuffed bit stream (F.1.2.3).
 
+use std::ops::Range;
+
 use crate::dct::{NonzeroBatch, QuantBatch, LANES};
 use crate::tables::CodeTable;
 
@@ -97,13 +99,8 @@ impl<'a> BitWriter<'a> {
         self.pending
     }
 
-    /// Replaces the pending bits (those of a [`BitWriter::reborrow`] that wrote on).
-    pub fn set_pending(&mut self, pending: PendingBits) {
-        self.pending = pending;
-    }
-
     /// A second writer over the same bytes, from the same position, as a separate value: a
-    /// coding loop's local copy. Take its `len` and pending bits back when it is done.
+    /// coding loop's local copy. Copy its `len` and pending bits back when it is done.
     pub fn reborrow(&mut self) -> BitWriter<'_> {
         BitWriter {
             bytes: self.bytes,
@@ -196,14 +193,12 @@ impl Default for ValueTable {
     }
 }
 
-impl ValueTable {
-    /// `(size, extra bits)` of `value`; out of range only through a bug in the transform, a
-    /// panic on the index.
-    #[inline(always)]
-    fn get(&self, value: i32) -> (u32, u32) {
-        let entry = self.entries[(value + 2048) as usize];
-        (entry & 0xFF, entry >> 8)
-    }
+/// `(size, extra bits)` of `value` from a [`ValueTable`]'s entries; out of range only through
+/// a bug in the transform, a panic on the index.
+#[inline(always)]
+fn size_and_bits(entries: &[u32; 4096], value: i32) -> (u32, u32) {
+    let entry = entries[(value + 2048) as usize];
+    (entry & 0xFF, entry >> 8)
 }
 
 /// One component's entropy coder: its Huffman tables and DC predictor (F.1.2.1).
@@ -211,7 +206,8 @@ impl ValueTable {
 pub struct BlockCoder<'t> {
     dc: &'t CodeTable,
     ac: &'t CodeTable,
-    values: &'t ValueTable,
+    /// The entries of a [`ValueTable`], borrowed past its box: one load fewer a coefficient.
+    values: &'t [u32; 4096],
     /// The previous block's quantised DC, 0 at the start of the scan and of each restart
     /// interval.
     pub predictor: i32,
@@ -228,46 +224,56 @@ impl<'t> BlockCoder<'t> {
         Self {
             dc,
             ac,
-            values,
+            values: &values.entries,
             predictor: 0,
         }
     }
 
-    /// Codes block `lane` of `batch`, whose nonzero coefficients are `mask` (zigzag bits):
-    /// the DC difference (F.1.2.1), then each nonzero AC coefficient with the run of zeros
-    /// before it, runs over 15 as ZRLs, and an EOB unless coefficient 63 is nonzero (F.1.2.2).
+    /// Codes blocks `lanes` of `batch`, in order, whose nonzero coefficients are `masks`
+    /// (zigzag bits, one `u64` a lane): for each, the DC difference (F.1.2.1), then each
+    /// nonzero AC coefficient with the run of zeros before it, runs over 15 as ZRLs, and an EOB
+    /// unless coefficient 63 is nonzero (F.1.2.2).
     ///
     /// Not inlined, and working on a local copy of the writer: the caller's loops over MCUs
-    /// and components would otherwise leave too few registers for the writer's state.
+    /// and components would otherwise leave too few registers for the writer's state. Several
+    /// blocks a call (a grey row codes eight at a time) spare the copies and the call.
     #[inline(never)]
-    pub fn code(&mut self, shared: &mut BitWriter<'_>, batch: &QuantBatch, lane: usize, mask: u64) {
+    pub fn code(
+        &mut self,
+        shared: &mut BitWriter<'_>,
+        batch: &QuantBatch,
+        masks: &[u64; LANES],
+        lanes: Range<usize>,
+    ) {
         let mut writer = shared.reborrow();
-        let dc = i32::from(batch[0][lane]);
-        let difference = dc - self.predictor;
-        self.predictor = dc;
-        let (size, extra) = self.values.get(difference);
-        let code = self.dc[size as usize];
-        writer.put((code.code << size) | extra, code.len + size);
-
-        let mut remaining = mask & !1;
-        let mut previous = 0u32;
-        while remaining != 0 {
-            let k = remaining.trailing_zeros();
-            remaining &= remaining - 1;
-            let mut run = k - previous - 1;
-            previous = k;
-            while run >= 16 {
-                let zrl = self.ac[ZERO_RUN_16];
-                writer.put(zrl.code, zrl.len);
-                run -= 16;
-            }
-            let (size, extra) = self.values.get(i32::from(batch[k as usize][lane]));
-            let code = self.ac[((run << 4) | size) as usize];
+        for lane in lanes {
+            let dc = i32::from(batch[0][lane]);
+            let difference = dc - self.predictor;
+            self.predictor = dc;
+            let (size, extra) = size_and_bits(self.values, difference);
+            let code = self.dc[size as usize];
             writer.put((code.code << size) | extra, code.len + size);
-        }
-        if previous != 63 {
-            let eob = self.ac[END_OF_BLOCK];
-            writer.put(eob.code, eob.len);
+
+            let mut remaining = masks[lane] & !1;
+            let mut previous = 0u32;
+            while remaining != 0 {
+                let k = remaining.trailing_zeros();
+                remaining &= remaining - 1;
+                let mut run = k - previous - 1;
+                previous = k;
+                while run >= 16 {
+                    let zrl = self.ac[ZERO_RUN_16];
+                    writer.put(zrl.code, zrl.len);
+                    run -= 16;
+                }
+                let (size, extra) = size_and_bits(self.values, i32::from(batch[k as usize][lane]));
+                let code = self.ac[((run << 4) | size) as usize];
+                writer.put((code.code << size) | extra, code.len + size);
+            }
+            if previous != 63 {
+                let eob = self.ac[END_OF_BLOCK];
+                writer.put(eob.code, eob.len);
+            }
         }
         let (len, pending) = (writer.len, writer.pending);
         shared.len = len;
@@ -352,11 +358,12 @@ mod tests {
         let mut batch = [[0i16; LANES]; 64];
         batch[0][2] = 3; // DC 3: category 2 (011), bits 11
         batch[20][2] = -1; // run 19 after DC: ZRL then 3/1, bit 0
-        let mask = (1 << 20) | 1;
+        let mut masks = [0; LANES];
+        masks[2] = (1 << 20) | 1;
         let mut bytes = [0u8; MAX_BLOCK_BYTES + 8];
         let mut writer = BitWriter::new(&mut bytes, PendingBits::default());
         let mut coder = BlockCoder::new(&dc, &ac, &values);
-        coder.code(&mut writer, &batch, 2, mask);
+        coder.code(&mut writer, &batch, &masks, 2..3);
         writer.flush();
         let len = writer.len;
         let out = &bytes[..len];

@@ -282,8 +282,14 @@ struct Component {
 #[derive(Debug, Default)]
 struct Coefficients {
     batches: Vec<QuantBatch>,
-    masks: Vec<u64>,
+    masks: Vec<[u64; LANES]>,
     batches_per_row: usize,
+}
+
+impl Coefficients {
+    fn masks_of(&self, batch: usize) -> &[u64; LANES] {
+        &self.masks[batch]
+    }
 }
 
 /// Quantisers of the last quality seen, kept so an unchanged quality costs nothing.
@@ -426,7 +432,7 @@ impl Encoder {
             let batches = coefficients.batches_per_row * component.blocks_down;
             if coefficients.batches.len() < batches {
                 coefficients.batches.resize(batches, [[0; LANES]; BLOCK_LEN]);
-                coefficients.masks.resize(batches * LANES, 0);
+                coefficients.masks.resize(batches, [0; LANES]);
             }
         }
 
@@ -497,12 +503,41 @@ struct Restarts {
     next_marker: u8,
 }
 
+impl Restarts {
+    /// MCUs until the current interval ends (all of them without restarts).
+    fn mcus_left(&self) -> usize {
+        if self.interval == 0 {
+            usize::MAX
+        } else {
+            self.interval - self.mcus_coded % self.interval
+        }
+    }
+
+    /// Counts `mcus` more coded (never past an interval's end), and writes a restart marker
+    /// when an interval ends before the last MCU: byte-aligned, and every predictor starts
+    /// over (T.81 F.1.2.1, B.2.1).
+    fn coded(&mut self, mcus: usize, writer: &mut BitWriter<'_>, coders: &mut [BlockCoder<'_>]) {
+        self.mcus_coded += mcus;
+        if self.interval > 0
+            && self.mcus_coded.is_multiple_of(self.interval)
+            && self.mcus_coded < self.total_mcus
+        {
+            writer.flush();
+            writer.marker(markers::RST0 + self.next_marker);
+            self.next_marker = (self.next_marker + 1) % 8;
+            for coder in coders {
+                coder.predictor = 0;
+            }
+        }
+    }
+}
+
 /// Huffman codes one row of MCUs from the components' transformed strips: in each MCU, each
 /// component's blocks left to right, top to bottom (T.81 A.2.3), then a restart marker when
 /// an interval ends.
 ///
-/// Codes with a local copy of `shared`'s state (which the loop keeps in registers), then
-/// leaves the pending bits in `shared` and returns the bytes written.
+/// Returns the bytes written to `writer` from its start, and leaves the bits not yet
+/// written in it.
 #[inline(never)]
 fn code_mcu_row(
     components: &[Component],
@@ -510,38 +545,50 @@ fn code_mcu_row(
     mcus_across: usize,
     coders: &mut [BlockCoder<'_>; 3],
     restarts: &mut Restarts,
-    shared: &mut BitWriter<'_>,
+    writer: &mut BitWriter<'_>,
 ) -> usize {
-    let mut writer = shared.reborrow();
-    for mcu_column in 0..mcus_across {
-        for ((component, coefficients), coder) in components.iter().zip(coefficients).zip(coders.iter_mut()) {
-            for block_row in 0..component.blocks_down {
-                for block_in_mcu in 0..component.blocks_across {
-                    let column = mcu_column * component.blocks_across + block_in_mcu;
-                    let batch = block_row * coefficients.batches_per_row + column / LANES;
-                    let lane = column % LANES;
-                    let mask = coefficients.masks[batch * LANES + lane];
-                    coder.code(&mut writer, &coefficients.batches[batch], lane, mask);
-                }
+    if let ([only], [coefficients, ..], [coder, ..]) = (components, coefficients, &mut *coders) {
+        if only.blocks_across == 1 && only.blocks_down == 1 {
+            // One block an MCU (grey): up to a batch of blocks a call, never past the end of a
+            // restart interval.
+            let mut column = 0;
+            while column < mcus_across {
+                let batch = column / LANES;
+                let end = ((batch + 1) * LANES)
+                    .min(mcus_across)
+                    .min(column.saturating_add(restarts.mcus_left()));
+                let masks = coefficients.masks_of(batch);
+                coder.code(
+                    writer,
+                    &coefficients.batches[batch],
+                    masks,
+                    column % LANES..(end - 1) % LANES + 1,
+                );
+                restarts.coded(end - column, writer, std::slice::from_mut(coder));
+                column = end;
             }
-        }
-        restarts.mcus_coded += 1;
-        if restarts.interval > 0
-            && restarts.mcus_coded.is_multiple_of(restarts.interval)
-            && restarts.mcus_coded < restarts.total_mcus
-        {
-            // RSTm ends the interval: byte-aligned, and every predictor starts over.
-            writer.flush();
-            writer.marker(markers::RST0 + restarts.next_marker);
-            restarts.next_marker = (restarts.next_marker + 1) % 8;
-            for coder in coders.iter_mut() {
-                coder.predictor = 0;
-            }
+            return writer.len;
         }
     }
-    let (len, pending) = (writer.len, writer.pending());
-    shared.set_pending(pending);
-    len
+    for mcu_column in 0..mcus_across {
+        for ((component, coefficients), coder) in components.iter().zip(coefficients).zip(coders.iter_mut()) {
+            // An MCU's blocks of one component in one block row are neighbours in a batch
+            // (1 or 2 of them, starting at an even column).
+            let column = mcu_column * component.blocks_across;
+            let lanes = column % LANES..column % LANES + component.blocks_across;
+            for block_row in 0..component.blocks_down {
+                let batch = block_row * coefficients.batches_per_row + column / LANES;
+                coder.code(
+                    writer,
+                    &coefficients.batches[batch],
+                    coefficients.masks_of(batch),
+                    lanes.clone(),
+                );
+            }
+        }
+        restarts.coded(1, writer, coders);
+    }
+    writer.len
 }
 
 /// Converts image rows `y0..` into the component strips.
@@ -607,26 +654,24 @@ fn transform_strip(plane: &Plane, quantiser: &Quantiser, out: &mut Coefficients)
             dct::forward_dct(&mut batch);
             let index = block_row * out.batches_per_row + batch_column;
             quantiser.quantise(&batch, &mut out.batches[index], &mut nonzero);
-            out.masks[index * LANES..(index + 1) * LANES].copy_from_slice(&entropy::nonzero_masks(&nonzero));
+            out.masks[index] = entropy::nonzero_masks(&nonzero);
         }
     }
 }
 
 /// The eight blocks of batch `batch_column` in block row `block_row` of `plane`, as floats in
-/// the batch layout (`[row][column][lane]`): a transposition of each row's 8 x 8 samples.
-///
-/// Left a plain loop: an 8x8 byte transpose in `u64`s, and a float transpose of converted
-/// rows, both measured slower.
+/// the batch layout (`[row][column][lane]`): a transposition of each row's 8 x 8 samples
+/// (with SSE2 on x86-64, `simd::gather_row`).
 #[inline(never)]
 fn gather(plane: &Plane, block_row: usize, batch_column: usize, batch: &mut Batch) {
     let x0 = batch_column * BATCH_WIDTH;
     for (row, batch_row) in batch.iter_mut().enumerate() {
-        let samples = &plane.row(block_row * 8 + row)[x0..x0 + BATCH_WIDTH];
-        for (lane, block_samples) in samples.chunks_exact(8).enumerate() {
-            for (column, &sample) in block_samples.iter().enumerate() {
-                batch_row[column][lane] = f32::from(sample);
-            }
-        }
+        let Ok(samples) =
+            <&[u8; BATCH_WIDTH]>::try_from(&plane.row(block_row * 8 + row)[x0..x0 + BATCH_WIDTH])
+        else {
+            unreachable!("a batch is 64 samples wide")
+        };
+        simd::gather_row(samples, batch_row);
     }
 }
 

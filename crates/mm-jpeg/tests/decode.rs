@@ -338,6 +338,19 @@ fn restart_markers_cycle_and_the_file_still_decodes() {
     }
     // Same pixels as without restarts: the predictors restart, the blocks do not change.
     assert_eq!(decode(&jpeg).3, decode(&plain).3);
+
+    // Grey, one block an MCU: 25 x 15 MCUs, intervals of 7 that end mid-row and mid-batch.
+    let grey = grey_image(width, height);
+    let image = Image::grey8(&grey, width as u32, height as u32);
+    let options = Options {
+        restart_interval: 7,
+        ..Options::new(80)
+    };
+    let jpeg = encode(&image, options);
+    let (_, data) = structure(&jpeg);
+    let restarts = data.windows(2).filter(|p| p[0] == 0xFF && p[1] != 0).count();
+    assert_eq!(restarts, (25usize * 15).div_ceil(7) - 1);
+    assert_eq!(decode(&jpeg).3, decode(&encode(&image, Options::new(80))).3);
 }
 
 #[test]
