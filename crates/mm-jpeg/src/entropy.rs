@@ -100,13 +100,25 @@ impl<'a> BitWriter<'a> {
     }
 
     /// A second writer over the same bytes, from the same position, as a separate value: a
-    /// coding loop's local copy. Copy its `len` and pending bits back when it is done.
+    /// coding loop's local copy, which the compiler can keep in registers. Hand its
+    /// [`BitWriter::position`] back with [`BitWriter::set_position`] when it is done.
     pub fn reborrow(&mut self) -> BitWriter<'_> {
         BitWriter {
             bytes: self.bytes,
             len: self.len,
             pending: self.pending,
         }
+    }
+
+    /// Bytes written and bits pending.
+    pub fn position(&self) -> (usize, PendingBits) {
+        (self.len, self.pending)
+    }
+
+    /// Moves on to where a [`BitWriter::reborrow`] of this writer stopped.
+    pub fn set_position(&mut self, (len, pending): (usize, PendingBits)) {
+        self.len = len;
+        self.pending = pending;
     }
 
     /// Appends the low `len` (≤ 32) bits of `bits`.
@@ -229,14 +241,46 @@ impl<'t> BlockCoder<'t> {
         }
     }
 
-    /// Codes blocks `lanes` of `batch`, in order, whose nonzero coefficients are `masks`
-    /// (zigzag bits, one `u64` a lane): for each, the DC difference (F.1.2.1), then each
-    /// nonzero AC coefficient with the run of zeros before it, runs over 15 as ZRLs, and an EOB
-    /// unless coefficient 63 is nonzero (F.1.2.2).
+    /// Codes block `lane` of `batch`, whose nonzero coefficients are `mask` (zigzag bits):
+    /// the DC difference (F.1.2.1), then each nonzero AC coefficient with the run of zeros
+    /// before it, runs over 15 as ZRLs, and an EOB unless coefficient 63 is nonzero (F.1.2.2).
     ///
-    /// Not inlined, and working on a local copy of the writer: the caller's loops over MCUs
-    /// and components would otherwise leave too few registers for the writer's state. Several
-    /// blocks a call (a grey row codes eight at a time) spare the copies and the call.
+    /// Always inlined into a short loop with its own copy of the writer ([`BlockCoder::code`],
+    /// or the encoder's MCU loop): inside the loops over MCUs and components the writer's
+    /// state would not stay in registers.
+    #[inline(always)]
+    pub fn code_block(&mut self, writer: &mut BitWriter<'_>, batch: &QuantBatch, mask: u64, lane: usize) {
+        let dc = i32::from(batch[0][lane]);
+        let difference = dc - self.predictor;
+        self.predictor = dc;
+        let (size, extra) = size_and_bits(self.values, difference);
+        let code = self.dc[size as usize];
+        writer.put((code.code << size) | extra, code.len + size);
+
+        let mut remaining = mask & !1;
+        let mut previous = 0u32;
+        while remaining != 0 {
+            let k = remaining.trailing_zeros();
+            remaining &= remaining - 1;
+            let mut run = k - previous - 1;
+            previous = k;
+            while run >= 16 {
+                let zrl = self.ac[ZERO_RUN_16];
+                writer.put(zrl.code, zrl.len);
+                run -= 16;
+            }
+            let (size, extra) = size_and_bits(self.values, i32::from(batch[k as usize][lane]));
+            let code = self.ac[((run << 4) | size) as usize];
+            writer.put((code.code << size) | extra, code.len + size);
+        }
+        if previous != 63 {
+            let eob = self.ac[END_OF_BLOCK];
+            writer.put(eob.code, eob.len);
+        }
+    }
+
+    /// Codes blocks `lanes` of `batch` in order, whose nonzero coefficients are `masks` (one
+    /// a lane), with a local copy of the writer: a grey row codes eight blocks a call.
     #[inline(never)]
     pub fn code(
         &mut self,
@@ -247,37 +291,10 @@ impl<'t> BlockCoder<'t> {
     ) {
         let mut writer = shared.reborrow();
         for lane in lanes {
-            let dc = i32::from(batch[0][lane]);
-            let difference = dc - self.predictor;
-            self.predictor = dc;
-            let (size, extra) = size_and_bits(self.values, difference);
-            let code = self.dc[size as usize];
-            writer.put((code.code << size) | extra, code.len + size);
-
-            let mut remaining = masks[lane] & !1;
-            let mut previous = 0u32;
-            while remaining != 0 {
-                let k = remaining.trailing_zeros();
-                remaining &= remaining - 1;
-                let mut run = k - previous - 1;
-                previous = k;
-                while run >= 16 {
-                    let zrl = self.ac[ZERO_RUN_16];
-                    writer.put(zrl.code, zrl.len);
-                    run -= 16;
-                }
-                let (size, extra) = size_and_bits(self.values, i32::from(batch[k as usize][lane]));
-                let code = self.ac[((run << 4) | size) as usize];
-                writer.put((code.code << size) | extra, code.len + size);
-            }
-            if previous != 63 {
-                let eob = self.ac[END_OF_BLOCK];
-                writer.put(eob.code, eob.len);
-            }
+            self.code_block(&mut writer, batch, masks[lane], lane);
         }
-        let (len, pending) = (writer.len, writer.pending);
-        shared.len = len;
-        shared.pending = pending;
+        let position = writer.position();
+        shared.set_position(position);
     }
 }
 

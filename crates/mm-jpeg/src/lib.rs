@@ -570,25 +570,63 @@ fn code_mcu_row(
             return writer.len;
         }
     }
-    for mcu_column in 0..mcus_across {
-        for ((component, coefficients), coder) in components.iter().zip(coefficients).zip(coders.iter_mut()) {
-            // An MCU's blocks of one component in one block row are neighbours in a batch
-            // (1 or 2 of them, starting at an even column).
-            let column = mcu_column * component.blocks_across;
-            let lanes = column % LANES..column % LANES + component.blocks_across;
-            for block_row in 0..component.blocks_down {
-                let batch = block_row * coefficients.batches_per_row + column / LANES;
-                coder.code(
-                    writer,
-                    &coefficients.batches[batch],
-                    coefficients.masks_of(batch),
-                    lanes.clone(),
-                );
+    // Where each block of an MCU comes from, in coding order (T.81 A.2.3): each component's
+    // blocks left to right, top to bottom.
+    let mut slots = [BlockSlot::default(); MAX_BLOCKS_IN_MCU];
+    let mut count = 0;
+    for (index, component) in components.iter().enumerate() {
+        for block_row in 0..component.blocks_down {
+            for offset in 0..component.blocks_across {
+                slots[count] = BlockSlot {
+                    component: index,
+                    block_row,
+                    offset,
+                    blocks_across: component.blocks_across,
+                };
+                count += 1;
             }
         }
+    }
+    for mcu_column in 0..mcus_across {
+        code_mcu(&slots[..count], coefficients, mcu_column, coders, writer);
         restarts.coded(1, writer, coders);
     }
     writer.len
+}
+
+/// The most blocks an MCU has here: four of Y and one each of Cb and Cr (4:2:0).
+const MAX_BLOCKS_IN_MCU: usize = 6;
+
+/// One block of an MCU: its component, block row in the strip, and place among the
+/// component's blocks across the MCU.
+#[derive(Debug, Clone, Copy, Default)]
+struct BlockSlot {
+    component: usize,
+    block_row: usize,
+    offset: usize,
+    blocks_across: usize,
+}
+
+/// Codes the blocks of MCU `mcu_column` with a local copy of the writer (kept in registers).
+/// One call an MCU measured 2 % faster than one a component.
+#[inline(never)]
+fn code_mcu(
+    slots: &[BlockSlot],
+    coefficients: &[Coefficients; 3],
+    mcu_column: usize,
+    coders: &mut [BlockCoder<'_>; 3],
+    shared: &mut BitWriter<'_>,
+) {
+    let mut writer = shared.reborrow();
+    for slot in slots {
+        let strip = &coefficients[slot.component];
+        let column = mcu_column * slot.blocks_across + slot.offset;
+        let batch = slot.block_row * strip.batches_per_row + column / LANES;
+        let lane = column % LANES;
+        coders[slot.component].code_block(&mut writer, &strip.batches[batch], strip.masks[batch][lane], lane);
+    }
+    let position = writer.position();
+    shared.set_position(position);
 }
 
 /// Converts image rows `y0..` into the component strips.
