@@ -64,9 +64,9 @@ pub struct PendingBits {
     count: u32,
 }
 
-/// The most bytes one block can take: a DC code with its bits (9 + 11) and 63 AC codes with
-/// theirs (16 + 10 each) are 1658 bits, 208 bytes, twice that if every byte were 0xFF and
-/// stuffed.
+/// The most bytes one block can take: a DC code with its bits (at most 11 + 11) and 63 AC
+/// codes with theirs (16 + 10 each) are 1660 bits, 208 bytes, twice that if every byte were
+/// 0xFF and stuffed.
 pub const MAX_BLOCK_BYTES: usize = 2 * 208;
 
 /// Appends bits to a byte slice, four bytes at a time, stuffing a zero after every 0xFF

@@ -206,7 +206,12 @@ impl<'a> Image<'a> {
                 row_len,
             });
         }
-        let needed = self.stride * (self.height as usize - 1) + row_len;
+        // A stride so large that the product overflows needs more samples than any slice holds.
+        let needed = self
+            .stride
+            .checked_mul(self.height as usize - 1)
+            .and_then(|rows| rows.checked_add(row_len))
+            .unwrap_or(usize::MAX);
         if self.len() < needed {
             return Err(Error::Buffer {
                 len: self.len(),
@@ -472,7 +477,7 @@ impl Encoder {
                 self.scan.resize(most, 0);
             }
             let mut writer = BitWriter::new(&mut self.scan, pending);
-            writer.len = code_mcu_row(
+            code_mcu_row(
                 components,
                 &self.coefficients,
                 mcus_across,
@@ -535,9 +540,6 @@ impl Restarts {
 /// Huffman codes one row of MCUs from the components' transformed strips: in each MCU, each
 /// component's blocks left to right, top to bottom (T.81 A.2.3), then a restart marker when
 /// an interval ends.
-///
-/// Returns the bytes written to `writer` from its start, and leaves the bits not yet
-/// written in it.
 #[inline(never)]
 fn code_mcu_row(
     components: &[Component],
@@ -546,7 +548,7 @@ fn code_mcu_row(
     coders: &mut [BlockCoder<'_>; 3],
     restarts: &mut Restarts,
     writer: &mut BitWriter<'_>,
-) -> usize {
+) {
     if let ([only], [coefficients, ..], [coder, ..]) = (components, coefficients, &mut *coders) {
         if only.blocks_across == 1 && only.blocks_down == 1 {
             // One block an MCU (grey): up to a batch of blocks a call, never past the end of a
@@ -567,7 +569,7 @@ fn code_mcu_row(
                 restarts.coded(end - column, writer, std::slice::from_mut(coder));
                 column = end;
             }
-            return writer.len;
+            return;
         }
     }
     // Where each block of an MCU comes from, in coding order (T.81 A.2.3): each component's
@@ -591,7 +593,6 @@ fn code_mcu_row(
         code_mcu(&slots[..count], coefficients, mcu_column, coders, writer);
         restarts.coded(1, writer, coders);
     }
-    writer.len
 }
 
 /// The most blocks an MCU has here: four of Y and one each of Cb and Cr (4:2:0).
