@@ -3,7 +3,8 @@
 //! ## Overview
 //! Encodes 8-bit grey, 16-bit grey and 8-bit RGB images as baseline sequential JPEG/JFIF
 //! files (ITU T.81, Huffman coded, 8-bit samples), written from the standard for speed on the
-//! live view of `micromanip serve`: about 3 ms a 1280x1024 grey frame on one core
+//! live view of `micromanip serve`: about 2.2 ms a 1280x1024 grey frame and 5.6 ms an RGB one
+//! (q80, 4:2:0) on one core of the 2-core test VM, three times `jpeg-encoder`'s speed
 //! (`docs/benchmarks.md`, "Web UI"). An [`Encoder`] owns all its scratch memory and, once it
 //! has seen a frame of a size, encodes further frames of that size without allocating.
 //!
@@ -27,6 +28,8 @@
 //! - Colour is JFIF's full-range BT.601 YCbCr; 4:2:0 chroma is the mean of 2x2 pixels.
 //! - Images of any size 1..=65535 a side; edge blocks repeat the last column and row.
 //! - A stride is counted in samples (`u8` or `u16`), from one row's start to the next.
+//! - `unsafe` lives in the private `simd` module only: the colour conversion compiled for
+//!   AVX2 (chosen at run time) and an SSE2 gather, each tested against the safe code.
 //!
 //! ## Example
 //! ```
