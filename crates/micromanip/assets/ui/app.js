@@ -14,6 +14,10 @@ const GROOVES_EVERY_MS = 2000;
 // What tests and people can read from the console.
 const ui = (window.__ui = {
   frames: 0,
+  // Frames decoded but replaced by a newer one before they were drawn.
+  skipped: 0,
+  pendingFrame: false,
+  readyOwed: false,
   lastFrameId: null,
   lastFrameAgeMs: null,
   frameAges: [],
@@ -54,6 +58,11 @@ const conn = new Connection({
     ui.role = null;
   },
   onFrame: (h, b) => {
+    // The credit for the next frame goes out when this one is decoded, so its transfer and
+    // decode overlap this one's wait for the display and its draw. A frame decoded while
+    // another still waits replaces it, and then the credit waits for a draw: at most one frame
+    // decoded and one in flight, and a hidden page (no draws) stops asking.
+    const undrawn = ui.pendingFrame;
     if (bitmap) bitmap.close();
     bitmap = b;
     header = h;
@@ -62,6 +71,12 @@ const conn = new Connection({
       fitted = false;
     }
     requestDraw(true);
+    if (undrawn) {
+      ui.skipped += 1;
+      ui.readyOwed = true;
+    } else {
+      conn.ready();
+    }
   },
   onLabels: (l) => {
     labels = l;
@@ -317,7 +332,10 @@ function frameDrawn() {
   if (ui.frameAges.length > HISTORY) ui.frameAges.shift();
   if (ui.drawTimes.length > HISTORY) ui.drawTimes.shift();
   if (tips.has(header.frameId)) ui.overlayMatches += 1;
-  conn.ready();
+  if (ui.readyOwed) {
+    ui.readyOwed = false;
+    conn.ready();
+  }
   if (ui.frames % 15 === 0) {
     const t = ui.drawTimes;
     const span = (t[t.length - 1] - t[0]) / 1000;

@@ -1,6 +1,7 @@
 //! Credit-based delivery of the live view: a client holds at most one credit; the server sends
 //! a frame only against a credit, and always the newest one. A client asks for the next frame
-//! (`{"cmd":"ready"}`) when it has drawn the last, so a slow client skips frames instead of
+//! (`{"cmd":"ready"}`) when it has taken the last (the page: decoded it, and drawn the one
+//! before, so one frame's transfer overlaps the other's draw), so a slow client skips frames instead of
 //! building a queue anywhere (the lesson of Micro-Manager's live mode: show the last image, never
 //! a queue of them; docs/reference/ui-and-interop.md A.2).
 //!
@@ -30,7 +31,7 @@ impl Credit {
         }
     }
 
-    /// The client has drawn what it got and takes one more (a second `ready` before a frame
+    /// The client has taken what it got and takes one more (a second `ready` before a frame
     /// was sent changes nothing: credits do not add up).
     pub fn grant(&mut self) {
         self.credit = true;

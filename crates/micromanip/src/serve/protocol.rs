@@ -208,7 +208,8 @@ pub enum UiWorkflow {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(tag = "cmd", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ClientMsg {
-    /// The client has drawn the last frame and takes the next one (its one credit).
+    /// The client has taken the last frame and takes the next one (its one credit; the page
+    /// sends it once that frame is decoded and the one before it drawn).
     Ready,
     /// Heartbeat of a client that has nothing else to say (the deadman of manual moves).
     Ping,
