@@ -228,6 +228,10 @@ pub struct SimConfig {
     pub cutting: CuttingConfig,
 }
 
+/// The thickness range of a tissue section, µm: what a rotary microtome cuts for H&E (3–10 µm).
+/// The dish scenes have no section (thickness 0), hence the wider range of the key itself.
+pub const TISSUE_THICKNESS_UM: (f64, f64) = (3.0, 10.0);
+
 /// Documentation and allowed range of one numeric (or choice) key.
 #[derive(Clone, Copy, Debug)]
 pub struct KeyDoc {
@@ -475,7 +479,7 @@ pub const KEYS: &[KeyDoc] = &[
         "specimen.thickness_um",
         0.0,
         100.0,
-        "section thickness, µm; the tip cuts when below its top",
+        "section thickness, µm (a tissue section: 3 to 10); the tip cuts below its top; stain ODs scale with it",
     ),
     key(
         "specimen.clear_transmittance",
@@ -788,6 +792,18 @@ impl SimConfig {
                 &format!("outside optics.focus_range_um [{lo}, {hi}]"),
             ));
         }
+        let thickness = self.specimen.thickness_um;
+        if self.specimen.kind == SpecimenKind::Tissue
+            && !(TISSUE_THICKNESS_UM.0..=TISSUE_THICKNESS_UM.1).contains(&thickness)
+        {
+            return Err(ConfigError::OutOfRange {
+                key: "specimen.thickness_um".into(),
+                value: thickness.to_string(),
+                min: TISSUE_THICKNESS_UM.0,
+                max: TISSUE_THICKNESS_UM.1,
+                doc: "thickness of a paraffin tissue section, µm (specimen.kind = \"tissue\")",
+            });
+        }
         let sections: [(&str, Result<(), crate::specimen::ParamError>); 2] = [
             ("specimen.tissue", self.specimen.tissue.validate()),
             ("specimen.clutter", self.specimen.clutter.validate()),
@@ -979,7 +995,12 @@ fn write_documented(out: &mut String, table: &toml::Table, prefix: &str) {
         } else {
             format!("{prefix}.{name}")
         };
-        let comment = KEYS.iter().find(|k| k.key == dotted).map(|k| {
+        let tissue_key = |k: &&KeyDoc| dotted.strip_prefix("specimen.tissue.") == Some(k.key);
+        let doc = KEYS
+            .iter()
+            .find(|k| k.key == dotted)
+            .or_else(|| TissueParams::KEYS.iter().find(tissue_key));
+        let comment = doc.map(|k| {
             if k.min.is_nan() {
                 k.doc.to_string()
             } else {
@@ -1096,6 +1117,61 @@ mod tests {
                 "{} documented but missing",
                 k.key
             );
+        }
+    }
+
+    #[test]
+    fn a_tissue_section_is_3_to_10_um_thick_and_the_dish_scenes_have_none() {
+        for thickness in ["2.5", "10.5", "0"] {
+            let text = format!("[specimen]\nthickness_um = {thickness}");
+            let e = SimConfig::from_toml_str(Scene::Tissue, &text).unwrap_err();
+            assert!(
+                matches!(&e, ConfigError::OutOfRange { key, min, max, .. }
+                    if key == "specimen.thickness_um" && *min == 3.0 && *max == 10.0),
+                "{e}"
+            );
+        }
+        for thickness in ["3", "10"] {
+            let text = format!("[specimen]\nthickness_um = {thickness}");
+            assert!(SimConfig::from_toml_str(Scene::Tissue, &text).is_ok());
+        }
+        assert_eq!(SimConfig::for_scene(Scene::Dfts).specimen.thickness_um, 0.0);
+        let e = SimConfig::from_toml_str(Scene::Dfts, "[specimen]\nkind = \"tissue\"").unwrap_err();
+        assert!(e.to_string().contains("specimen.thickness_um"), "{e}");
+    }
+
+    #[test]
+    fn variety_keys_are_named_when_out_of_range_and_documented() {
+        for (text, key) in [
+            ("stain_strength = 2.0", "specimen.tissue.stain_strength"),
+            ("stain_hue = 1.2", "specimen.tissue.stain_hue"),
+            ("fold_count = 7", "specimen.tissue.fold_count"),
+            ("spindle_aspect_min = 8.0", "specimen.tissue.spindle_aspect_min"),
+        ] {
+            let e =
+                SimConfig::from_toml_str(Scene::Tissue, &format!("[specimen.tissue]\n{text}")).unwrap_err();
+            assert!(e.to_string().starts_with(key), "{text}: {e}");
+        }
+        let e = SimConfig::from_toml_str(Scene::Tissue, "[specimen.tissue]\narchitecture = \"bone\"")
+            .unwrap_err();
+        assert!(
+            e.to_string().contains("bone") && e.to_string().contains("stroma"),
+            "{e}"
+        );
+        let c =
+            SimConfig::from_toml_str(Scene::Tissue, "[specimen.tissue]\narchitecture = \"loose\"").unwrap();
+        assert_eq!(
+            c.specimen.tissue.architecture,
+            crate::specimen::tissue::Architecture::Loose
+        );
+        let listing = SimConfig::for_scene(Scene::Tissue).to_documented_toml();
+        for line in [
+            "architecture = \"epithelium\"  # \"epithelium\"",
+            "stain_strength = 1.0  # factor on both stains' ODs (under/over-staining) [0.5 to 1.5]",
+            "fold_count = 0  # folds",
+            "cell_diameter_min_um = 20.0  # smallest equivalent cell diameter, µm [5 to 200]",
+        ] {
+            assert!(listing.contains(line), "missing {line:?} in\n{listing}");
         }
     }
 

@@ -10,7 +10,7 @@ use mm_core::{Affine3, Point2, Point3, Px, Um};
 use mm_rig::RigErrorKind;
 
 use crate::cutting::CellCut;
-use crate::specimen::CellTruth;
+use crate::specimen::{CellTruth, Matter};
 use crate::world::{Stage, TipTruth, World};
 
 /// A handle on the simulator's ground truth.
@@ -72,6 +72,12 @@ impl GroundTruth {
     /// True cells, in id order.
     pub fn cells(&self) -> Vec<CellTruth> {
         self.lock().specimen.cells.clone()
+    }
+
+    /// What each pixel holds (cell, red blood cell, other tissue, fold, clear), row-major at
+    /// camera resolution; empty for specimens other than tissue sections.
+    pub fn matter(&self) -> Vec<Matter> {
+        self.lock().specimen.matter.clone()
     }
 
     /// Groove coverage per pixel in `[0, 1]`.

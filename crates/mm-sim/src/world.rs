@@ -128,7 +128,7 @@ impl World {
         let s = &config.specimen;
         let specimen = match s.kind {
             SpecimenKind::Tissue => {
-                specimen::tissue::generate_tissue(&s.tissue, width, height, upp, &mut rng)
+                specimen::tissue::generate_tissue(&s.tissue, s.thickness_um, width, height, upp, &mut rng)
             }
             SpecimenKind::Clutter => {
                 specimen::clutter::generate_clutter(&s.clutter, width, height, upp, &mut rng)

@@ -12,7 +12,10 @@ mod common;
 use common::{grab_hashes, small};
 use mm_sim::{Scene, SimConfig, Simulator};
 
-const PINNED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/default_tissue_hashes.txt");
+const PINNED: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/data/default_tissue_hashes.txt"
+);
 
 /// FNV-1a over a byte stream.
 fn fnv(bytes: impl IntoIterator<Item = u8>) -> u64 {

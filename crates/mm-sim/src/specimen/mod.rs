@@ -28,6 +28,31 @@ pub struct SpecimenImage {
     pub labels: Vec<u32>,
     /// One entry per cell id `1..=cells.len()`, in id order.
     pub cells: Vec<CellTruth>,
+    /// What each pixel holds, row-major `width * height`, so that evaluation can tell cells
+    /// from the matter around them (red blood cells, fibres, folds). Empty for specimens other
+    /// than tissue sections.
+    pub matter: Vec<Matter>,
+}
+
+/// What a pixel of a tissue section holds (ground truth for evaluation, beside the labels).
+///
+/// Only [`Matter::Cell`] pixels carry a cell label; everything else is label 0, so a mask that
+/// a segmenter draws around a red blood cell or inside a fold matches no true cell.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+#[repr(u8)]
+pub enum Matter {
+    /// Nothing stained: paraffin and glass, a tear, a lumen, a cleft.
+    #[default]
+    Clear = 0,
+    /// A target cell: its label is non-zero.
+    Cell = 1,
+    /// Stained tissue that is no cuttable cell: extracellular fibres, membranes between
+    /// cells, fragments a tear cut off a cell, cells losing their label to a fold.
+    Tissue = 2,
+    /// A red blood cell: a small anucleate bright-eosin disc, not a target.
+    RedCell = 3,
+    /// A fold, where the section lies doubled: nothing in it is cuttable as a single cell.
+    Fold = 4,
 }
 
 /// Ground truth about one cell.
@@ -66,5 +91,6 @@ pub fn blank(width: usize, height: usize, transmittance: f32) -> SpecimenImage {
         transmittance_rgb: vec![transmittance; width * height * 3],
         labels: Vec::new(),
         cells: Vec::new(),
+        matter: Vec::new(),
     }
 }

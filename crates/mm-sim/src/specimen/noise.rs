@@ -188,6 +188,18 @@ impl Tile {
         }
     }
 
+    /// The texture at a real position, bilinear between pixels: for lookups through a scaled
+    /// or stretched coordinate, where [`Tile::at`] would show steps.
+    pub(super) fn sample(&self, x: f64, y: f64) -> f64 {
+        let (x0, y0) = (x.floor(), y.floor());
+        let (tx, ty) = (x - x0, y - y0);
+        let (ix, iy) = (x0 as i64, y0 as i64);
+        let at = |i: i64, j: i64| f64::from(self.at(i, j));
+        let top = at(ix, iy) + (at(ix + 1, iy) - at(ix, iy)) * tx;
+        let bottom = at(ix, iy + 1) + (at(ix + 1, iy + 1) - at(ix, iy + 1)) * tx;
+        top + (bottom - top) * ty
+    }
+
     #[inline]
     pub(super) fn at(&self, x: i64, y: i64) -> f32 {
         // Two's complement wrap: negative coordinates repeat the tile too.

@@ -13,3 +13,16 @@ pub(crate) fn write_ppm(path: &str, image: &SpecimenImage) {
     );
     std::fs::write(path, bytes).unwrap();
 }
+
+/// Writes a PNG of the transmittance ×255 (the preview).
+pub(crate) fn write_png(path: &str, image: &SpecimenImage) {
+    let bytes: Vec<u8> = image
+        .transmittance_rgb
+        .iter()
+        .map(|t| (t.clamp(0.0, 1.0) * 255.0).round() as u8)
+        .collect();
+    image::RgbImage::from_raw(image.width as u32, image.height as u32, bytes)
+        .unwrap()
+        .save(path)
+        .unwrap();
+}

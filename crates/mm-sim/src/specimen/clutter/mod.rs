@@ -288,6 +288,7 @@ pub fn generate_clutter(
         transmittance_rgb,
         labels,
         cells,
+        matter: Vec::new(),
     }
 }
 

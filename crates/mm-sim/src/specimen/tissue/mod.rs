@@ -23,18 +23,25 @@
 //! densities, transmittance); the shared label cleanup and ground truth live in
 //! `specimen::labels`.
 
+mod bodies;
+mod fold;
 mod layout;
+mod loose;
 mod stain;
+mod stroma;
 mod tear;
+#[cfg(test)]
+mod variety_tests;
 
 use serde::{Deserialize, Serialize};
 
 use self::layout::Layout;
-use self::stain::Staining;
+use self::stain::{Canvas, Staining};
 use self::tear::Tears;
 use super::labels::{cell_truths, compact_labels, keep_largest_components};
 use super::validate::{check_order, check_range};
-use super::{ParamError, SpecimenImage};
+use super::{Matter, ParamError, SpecimenImage};
+use crate::config::KeyDoc;
 use crate::rng::SimRng;
 
 /// Haematoxylin optical density per unit stain, (R, G, B), Ruifrok & Johnston (2001); normalised
@@ -44,12 +51,35 @@ pub const HAEMATOXYLIN_OD_RGB: [f64; 3] = [0.650, 0.704, 0.286];
 /// length before use.
 pub const EOSIN_OD_RGB: [f64; 3] = [0.072, 0.990, 0.105];
 
+/// How the section's cells are arranged: each architecture is its own layout and look.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Architecture {
+    /// Packed polygonal cells with round nuclei, sharing membranes (a power diagram).
+    #[default]
+    Epithelium,
+    /// Spindle cells aligned in wavy bundles, elongated nuclei along the cell axis, eosin-rich
+    /// fibres between them.
+    Stroma,
+    /// Sparse cells in pale fibres with wide clear spaces, lumina lined by flat cells, red
+    /// blood cells (not targets) mostly inside the lumina.
+    Loose,
+}
+
+/// Haemoglobin optical density per unit pigment, (R, G, B): the Soret band (415 nm) and the Q
+/// bands (540–580 nm) absorb blue and green and pass red, so that red blood cells look
+/// orange-red beside eosin's pink; normalised to unit length before use.
+pub const HAEMOGLOBIN_OD_RGB: [f64; 3] = [0.12, 0.55, 0.83];
+
 /// Parameters of the tissue section.
 ///
 /// Optical densities (`_od`) are natural-log absorbances along the unit stain vector: a pure
-/// stain of density `d` transmits `exp(-d·v_c)` in channel `c`. Cell diameters follow a normal
-/// distribution centred in their range with a standard deviation of a quarter of it, clamped to
-/// the range.
+/// stain of density `d` transmits `exp(-d·v_c)` in channel `c`. They are given for a section
+/// [`REFERENCE_THICKNESS_UM`] thick and scale with the section's thickness. Cell diameters are
+/// equivalent diameters `2·sqrt(area/π)`; they follow a normal distribution centred in their
+/// range with a standard deviation of a quarter of it, clamped to the range. Keys named for one
+/// architecture (`spindle_*`, `bundle_*`, `stroma_*` for stroma; `loose_*`, `lumen_*`,
+/// `red_cell_*` for loose) are ignored by the others. Ranges: [`TissueParams::KEYS`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TissueParams {
@@ -73,7 +103,8 @@ pub struct TissueParams {
     pub nucleolus_fraction: f64,
     /// Membrane width, µm (0 to 5).
     pub membrane_width_um: f64,
-    /// Fraction of cell borders split by a paraffin gap (0 to 1).
+    /// Fraction of cell borders split by a paraffin gap (0 to 1); stroma and loose: fraction of
+    /// cells with a retraction cleft around them.
     pub gap_fraction: f64,
     /// Width of a paraffin gap, µm (0 to 10).
     pub gap_width_um: f64,
@@ -104,7 +135,48 @@ pub struct TissueParams {
     pub tissue_neutral_od: f64,
     /// Capacity-constrained Lloyd iterations of the layout (0 to 50; 0 leaves dart-thrown seeds).
     pub lloyd_iterations: u32,
+    /// The tissue architecture (epithelium, stroma or loose).
+    pub architecture: Architecture,
+    /// Factor on both stains' optical densities: under- or over-staining (0.5 to 1.5).
+    pub stain_strength: f64,
+    /// Balance of the two stains (−1 to 1): haematoxylin densities × (1 + h/2), eosin × (1 − h/2);
+    /// −1 is pale-nuclear and pink, +1 dark-nuclear and purple-blue.
+    pub stain_hue: f64,
+    /// Stroma: smallest length-to-width ratio of a spindle cell (1.5 to 10).
+    pub spindle_aspect_min: f64,
+    /// Stroma: largest length-to-width ratio of a spindle cell (1.5 to 10, at least the minimum).
+    pub spindle_aspect_max: f64,
+    /// Stroma: wavelength of the bundles' waves, µm (20 to 2000).
+    pub bundle_wavelength_um: f64,
+    /// Stroma: waviness of the bundles, 0 = straight, 1 = about ±35° (0 to 1.5).
+    pub bundle_waviness: f64,
+    /// Stroma: fraction of the tissue that cells cover; fibres fill the rest (0.05 to 0.8).
+    pub stroma_cell_fraction: f64,
+    /// Stroma and loose: eosin optical density of the extracellular fibres (0 to 5).
+    pub matrix_eosin_od: f64,
+    /// Loose: fraction of the tissue outside lumina that cells cover (0.02 to 0.6).
+    pub loose_cell_fraction: f64,
+    /// Loose: fraction of the field taken by lumina (0 to 0.6).
+    pub lumen_fraction: f64,
+    /// Loose: smallest lumen diameter, µm (10 to 300).
+    pub lumen_diameter_min_um: f64,
+    /// Loose: largest lumen diameter, µm (10 to 300, at least the minimum).
+    pub lumen_diameter_max_um: f64,
+    /// Loose: fraction of a lumen's area that red blood cells cover (0 to 0.8).
+    pub red_cell_fill: f64,
+    /// Loose: red blood cell diameter, µm (5 to 10).
+    pub red_cell_diameter_um: f64,
+    /// Loose: eosin optical density at a red blood cell's rim (0 to 5).
+    pub red_cell_eosin_od: f64,
+    /// Number of folds, bands where the section lies doubled (0 to 5).
+    pub fold_count: u32,
+    /// Width of a fold's doubled band, µm (2 to 200).
+    pub fold_width_um: f64,
 }
+
+/// The section thickness the optical densities of [`TissueParams`] are given for, µm; a section
+/// of thickness `t` absorbs `t / REFERENCE_THICKNESS_UM` times as much (Beer–Lambert).
+pub const REFERENCE_THICKNESS_UM: f64 = 5.0;
 
 impl Default for TissueParams {
     /// A 40x bright-field H&E paraffin section of epithelium-like tissue.
@@ -135,63 +207,199 @@ impl Default for TissueParams {
             paraffin_od: 0.05,
             tissue_neutral_od: 0.1,
             lloyd_iterations: 6,
+            architecture: Architecture::Epithelium,
+            stain_strength: 1.0,
+            stain_hue: 0.0,
+            spindle_aspect_min: 3.0,
+            spindle_aspect_max: 6.0,
+            bundle_wavelength_um: 150.0,
+            bundle_waviness: 0.6,
+            stroma_cell_fraction: 0.4,
+            matrix_eosin_od: 0.45,
+            loose_cell_fraction: 0.12,
+            lumen_fraction: 0.2,
+            lumen_diameter_min_um: 25.0,
+            lumen_diameter_max_um: 70.0,
+            red_cell_fill: 0.3,
+            red_cell_diameter_um: 7.0,
+            red_cell_eosin_od: 1.1,
+            fold_count: 0,
+            fold_width_um: 30.0,
         }
     }
+}
+
+const fn key(key: &'static str, min: f64, max: f64, doc: &'static str) -> KeyDoc {
+    KeyDoc { key, min, max, doc }
 }
 
 impl TissueParams {
+    /// Every key of the section `[specimen.tissue]` with its range and meaning, in the order of
+    /// [`TissueParams::numbers`]; `architecture` (a choice) has NaN bounds.
+    pub const KEYS: &'static [KeyDoc] = &[
+        key("cell_diameter_min_um", 5.0, 200.0, "smallest equivalent cell diameter, µm"),
+        key("cell_diameter_max_um", 5.0, 200.0, "largest equivalent cell diameter, µm"),
+        key("nucleus_fraction_min", 0.05, 0.9, "smallest nucleus diameter / cell diameter"),
+        key("nucleus_fraction_max", 0.05, 0.9, "largest nucleus diameter / cell diameter"),
+        key("nucleus_aspect_max", 1.0, 3.0, "largest nucleus elongation (epithelium, loose)"),
+        key("nucleus_offset_fraction", 0.0, 0.6, "largest nucleus offset / cell radius"),
+        key("nucleus_irregularity", 0.0, 0.3, "outline irregularity of nuclei"),
+        key("anucleate_fraction", 0.0, 1.0, "cells whose nucleus is outside the section"),
+        key("nucleolus_fraction", 0.0, 1.0, "nuclei showing a nucleolus"),
+        key("membrane_width_um", 0.0, 5.0, "membrane width, µm"),
+        key(
+            "gap_fraction",
+            0.0,
+            1.0,
+            "borders split by a paraffin gap (stroma, loose: cells with a retraction cleft)",
+        ),
+        key("gap_width_um", 0.0, 10.0, "paraffin gap width, µm"),
+        key("haematoxylin_nucleus_od", 0.0, 5.0, "haematoxylin OD of nuclei"),
+        key("haematoxylin_cytoplasm_od", 0.0, 5.0, "haematoxylin OD of cytoplasm"),
+        key("eosin_cytoplasm_od", 0.0, 5.0, "eosin OD of cytoplasm"),
+        key("eosin_membrane_od", 0.0, 5.0, "eosin OD at a membrane's centre"),
+        key("stain_variation", 0.0, 1.0, "per-cell stain variation, sd of the log factor"),
+        key("stain_unevenness", 0.0, 1.0, "large-scale unevenness of thickness and stain"),
+        key("texture_strength", 0.0, 2.0, "cytoplasm texture strength"),
+        key("chromatin_strength", 0.0, 2.0, "chromatin granularity"),
+        key("border_waviness_um", 0.0, 10.0, "waviness of epithelial cell borders, µm"),
+        key("tissue_coverage", 0.0, 1.0, "share of the field with tissue; the rest is torn"),
+        key("paraffin_od", 0.0, 2.0, "neutral OD of paraffin and glass"),
+        key("tissue_neutral_od", 0.0, 2.0, "neutral OD of tissue (absorption, scattering)"),
+        key("lloyd_iterations", 0.0, 50.0, "epithelium: relaxation steps of the layout"),
+        key(
+            "architecture",
+            f64::NAN,
+            f64::NAN,
+            "\"epithelium\" (packed cells), \"stroma\" (spindle cells in wavy bundles) or \"loose\" (sparse cells, lumina, red blood cells)",
+        ),
+        key("stain_strength", 0.5, 1.5, "factor on both stains' ODs (under/over-staining)"),
+        key(
+            "stain_hue",
+            -1.0,
+            1.0,
+            "stain balance: haematoxylin × (1 + h/2), eosin × (1 − h/2); − pink, + purple-blue",
+        ),
+        key("spindle_aspect_min", 1.5, 10.0, "stroma: smallest cell length / width"),
+        key("spindle_aspect_max", 1.5, 10.0, "stroma: largest cell length / width"),
+        key("bundle_wavelength_um", 20.0, 2000.0, "stroma: wavelength of the bundles' waves, µm"),
+        key("bundle_waviness", 0.0, 1.5, "stroma: waviness of the bundles (1 ≈ ±35°)"),
+        key("stroma_cell_fraction", 0.05, 0.8, "stroma: share of the tissue covered by cells"),
+        key("matrix_eosin_od", 0.0, 5.0, "stroma, loose: eosin OD of extracellular fibres"),
+        key(
+            "loose_cell_fraction",
+            0.02,
+            0.6,
+            "loose: share of the tissue outside lumina covered by cells",
+        ),
+        key("lumen_fraction", 0.0, 0.6, "loose: share of the field in lumina"),
+        key("lumen_diameter_min_um", 10.0, 300.0, "loose: smallest lumen diameter, µm"),
+        key("lumen_diameter_max_um", 10.0, 300.0, "loose: largest lumen diameter, µm"),
+        key("red_cell_fill", 0.0, 0.8, "loose: share of a lumen covered by red blood cells"),
+        key("red_cell_diameter_um", 5.0, 10.0, "loose: red blood cell diameter, µm"),
+        key("red_cell_eosin_od", 0.0, 5.0, "loose: eosin OD at a red blood cell's rim"),
+        key("fold_count", 0.0, 5.0, "folds: bands where the section lies doubled"),
+        key("fold_width_um", 2.0, 200.0, "width of a fold's doubled band, µm"),
+    ];
+
+    /// The value of every key of [`TissueParams::KEYS`], in its order (NaN for the choice).
+    fn numbers(&self) -> [f64; Self::KEYS.len()] {
+        [
+            self.cell_diameter_min_um,
+            self.cell_diameter_max_um,
+            self.nucleus_fraction_min,
+            self.nucleus_fraction_max,
+            self.nucleus_aspect_max,
+            self.nucleus_offset_fraction,
+            self.nucleus_irregularity,
+            self.anucleate_fraction,
+            self.nucleolus_fraction,
+            self.membrane_width_um,
+            self.gap_fraction,
+            self.gap_width_um,
+            self.haematoxylin_nucleus_od,
+            self.haematoxylin_cytoplasm_od,
+            self.eosin_cytoplasm_od,
+            self.eosin_membrane_od,
+            self.stain_variation,
+            self.stain_unevenness,
+            self.texture_strength,
+            self.chromatin_strength,
+            self.border_waviness_um,
+            self.tissue_coverage,
+            self.paraffin_od,
+            self.tissue_neutral_od,
+            f64::from(self.lloyd_iterations),
+            f64::NAN,
+            self.stain_strength,
+            self.stain_hue,
+            self.spindle_aspect_min,
+            self.spindle_aspect_max,
+            self.bundle_wavelength_um,
+            self.bundle_waviness,
+            self.stroma_cell_fraction,
+            self.matrix_eosin_od,
+            self.loose_cell_fraction,
+            self.lumen_fraction,
+            self.lumen_diameter_min_um,
+            self.lumen_diameter_max_um,
+            self.red_cell_fill,
+            self.red_cell_diameter_um,
+            self.red_cell_eosin_od,
+            f64::from(self.fold_count),
+            self.fold_width_um,
+        ]
+    }
+
     /// Checks every field against its documented range, naming the first offending key.
     pub fn validate(&self) -> Result<(), ParamError> {
-        let ranges: [(&'static str, f64, f64, f64); 24] = [
-            ("cell_diameter_min_um", self.cell_diameter_min_um, 5.0, 200.0),
-            ("cell_diameter_max_um", self.cell_diameter_max_um, 5.0, 200.0),
-            ("nucleus_fraction_min", self.nucleus_fraction_min, 0.05, 0.9),
-            ("nucleus_fraction_max", self.nucleus_fraction_max, 0.05, 0.9),
-            ("nucleus_aspect_max", self.nucleus_aspect_max, 1.0, 3.0),
-            ("nucleus_offset_fraction", self.nucleus_offset_fraction, 0.0, 0.6),
-            ("nucleus_irregularity", self.nucleus_irregularity, 0.0, 0.3),
-            ("anucleate_fraction", self.anucleate_fraction, 0.0, 1.0),
-            ("nucleolus_fraction", self.nucleolus_fraction, 0.0, 1.0),
-            ("membrane_width_um", self.membrane_width_um, 0.0, 5.0),
-            ("gap_fraction", self.gap_fraction, 0.0, 1.0),
-            ("gap_width_um", self.gap_width_um, 0.0, 10.0),
-            ("haematoxylin_nucleus_od", self.haematoxylin_nucleus_od, 0.0, 5.0),
-            (
-                "haematoxylin_cytoplasm_od",
-                self.haematoxylin_cytoplasm_od,
-                0.0,
-                5.0,
-            ),
-            ("eosin_cytoplasm_od", self.eosin_cytoplasm_od, 0.0, 5.0),
-            ("eosin_membrane_od", self.eosin_membrane_od, 0.0, 5.0),
-            ("stain_variation", self.stain_variation, 0.0, 1.0),
-            ("stain_unevenness", self.stain_unevenness, 0.0, 1.0),
-            ("texture_strength", self.texture_strength, 0.0, 2.0),
-            ("chromatin_strength", self.chromatin_strength, 0.0, 2.0),
-            ("border_waviness_um", self.border_waviness_um, 0.0, 10.0),
-            ("tissue_coverage", self.tissue_coverage, 0.0, 1.0),
-            ("paraffin_od", self.paraffin_od, 0.0, 2.0),
-            ("tissue_neutral_od", self.tissue_neutral_od, 0.0, 2.0),
-        ];
-        for (key, value, min, max) in ranges {
-            check_range(key, value, min, max)?;
+        for (doc, value) in Self::KEYS.iter().zip(self.numbers()) {
+            if !doc.min.is_nan() {
+                check_range(doc.key, value, doc.min, doc.max)?;
+            }
         }
-        check_range("lloyd_iterations", f64::from(self.lloyd_iterations), 0.0, 50.0)?;
-        check_order(
+        let pairs = [
             ("cell_diameter_min_um", self.cell_diameter_min_um),
             ("cell_diameter_max_um", self.cell_diameter_max_um),
-        )?;
-        check_order(
             ("nucleus_fraction_min", self.nucleus_fraction_min),
             ("nucleus_fraction_max", self.nucleus_fraction_max),
-        )
+            ("spindle_aspect_min", self.spindle_aspect_min),
+            ("spindle_aspect_max", self.spindle_aspect_max),
+            ("lumen_diameter_min_um", self.lumen_diameter_min_um),
+            ("lumen_diameter_max_um", self.lumen_diameter_max_um),
+        ];
+        for pair in pairs.chunks_exact(2) {
+            check_order(pair[0], pair[1])?;
+        }
+        Ok(())
+    }
+
+    /// Factors on the haematoxylin and eosin densities and on the tissue's own neutral density
+    /// for a section `thickness_um` thick: strength, balance and thickness (Beer–Lambert).
+    fn density_factors(&self, thickness_um: f64) -> DensityFactors {
+        let thickness = thickness_um / REFERENCE_THICKNESS_UM;
+        DensityFactors {
+            haematoxylin: (self.stain_strength * (1.0 + 0.5 * self.stain_hue) * thickness) as f32,
+            eosin: (self.stain_strength * (1.0 - 0.5 * self.stain_hue) * thickness) as f32,
+            tissue: thickness as f32,
+        }
     }
 }
 
-/// Generates a `width × height` tissue section at `um_per_px`, consuming `rng` deterministically.
+/// Multipliers of the optical densities: stain strength and balance, section thickness.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct DensityFactors {
+    haematoxylin: f32,
+    eosin: f32,
+    /// On the tissue's neutral density (thickness only; paraffin and glass do not change).
+    tissue: f32,
+}
+
+/// Generates a `width × height` tissue section `thickness_um` thick at `um_per_px`, consuming
+/// `rng` deterministically.
 ///
-/// About 110 ms for 1280×1024 at 0.2 µm/px; the cost grows with the number of cells in view
-/// (about 1.3 s for the 16 000 cells of the same view at 3.5 µm/px).
+/// Epithelium: about 110 ms for 1280×1024 at 0.2 µm/px; the cost grows with the number of cells
+/// in view (about 1.3 s for the 16 000 cells of the same view at 3.5 µm/px).
 ///
 /// # Panics
 /// If `um_per_px` is not finite and positive. `params` must pass [`TissueParams::validate`]: that
@@ -199,17 +407,19 @@ impl TissueParams {
 /// may panic, never finish or give a meaningless scene.
 pub fn generate_tissue(
     params: &TissueParams,
+    thickness_um: f64,
     width: usize,
     height: usize,
     um_per_px: f64,
     rng: &mut SimRng,
 ) -> SpecimenImage {
-    render(params, width, height, um_per_px, rng).0
+    render(params, thickness_um, width, height, um_per_px, rng).0
 }
 
 /// The image plus, for tests, which pixels are nucleus.
 fn render(
     p: &TissueParams,
+    thickness_um: f64,
     width: usize,
     height: usize,
     um_per_px: f64,
@@ -232,22 +442,40 @@ fn render(
     );
     // Border distances are needed as far as a membrane inside the widest gap (twice the mean).
     let pad_px = warp_px + membrane_px + 4.0 * half_gap_px + 1.0;
-    // The order of the random draws below is part of the output: keep it.
-    let layout = Layout::new(p, width, height, um_per_px, pad_px, rng);
     let (w, h) = (width as f64, height as f64);
     let extent = 2.0 * w.hypot(h) + 4.0 * pad_px;
-    let part = layout.warped_partition(width, height, um_per_px, warp_px, extent, rng);
-    let tears = Tears::random(p, width, height, um_per_px, extent, rng);
-    let staining = Staining::random(p, &layout.extents, width, height, um_per_px, extent, rng);
+    // The order of the random draws below is part of the output: keep it.
+    let (mut canvas, cell_count, staining) = match p.architecture {
+        Architecture::Epithelium => {
+            let layout = Layout::new(p, width, height, um_per_px, pad_px, rng);
+            let part = layout.warped_partition(width, height, um_per_px, warp_px, extent, rng);
+            let tears = Tears::random(p, width, height, um_per_px, extent, rng);
+            let staining = Staining::random(p, &layout.extents, width, height, um_per_px, extent, rng);
+            let section = tears.section(width, height, staining.mottle(), &part.owner, layout.cell_count());
+            let canvas = staining.paint(p, &layout.extents, &part, &section, width, height);
+            (canvas, layout.cell_count(), staining)
+        }
+        Architecture::Stroma | Architecture::Loose => {
+            let tears = Tears::random(p, width, height, um_per_px, extent, rng);
+            let staining = Staining::random(p, &[], width, height, um_per_px, extent, rng);
+            let (canvas, count) = if p.architecture == Architecture::Stroma {
+                stroma::paint(p, width, height, um_per_px, extent, &staining, &tears, rng)
+            } else {
+                loose::paint(p, width, height, um_per_px, &staining, &tears, rng)
+            };
+            (canvas, count, staining)
+        }
+    };
+    if p.fold_count > 0 {
+        fold::fold(p, &mut canvas, width, height, um_per_px, rng);
+    }
+    let transmittance_rgb = staining.transmittance(p, &canvas, width, p.density_factors(thickness_um));
 
-    let section = tears.section(width, height, staining.mottle(), &part.owner, layout.cell_count());
-    let canvas = staining.paint(p, &layout.extents, &part, &section, width, height);
-    let transmittance_rgb = staining.transmittance(p, &canvas, width);
-
-    let mut labels = canvas.labels;
-    keep_largest_components(&mut labels, width, layout.cell_count());
-    let count = compact_labels(&mut labels, layout.cell_count());
+    let mut labels = std::mem::take(&mut canvas.labels);
+    keep_largest_components(&mut labels, width, cell_count);
+    let count = compact_labels(&mut labels, cell_count);
     let cells = cell_truths(&labels, width, height, count, um_per_px);
+    let matter = matter(&labels, &canvas);
     (
         SpecimenImage {
             width,
@@ -255,9 +483,34 @@ fn render(
             transmittance_rgb,
             labels,
             cells,
+            matter,
         },
         canvas.nucleus,
     )
+}
+
+/// Below this many layers of tissue (or coverage by red cells) a pixel counts as clear.
+const MATTER_THRESHOLD: f32 = 0.5;
+
+/// What every pixel holds, from the final `labels` and the painted `canvas`.
+fn matter(labels: &[u32], canvas: &Canvas) -> Vec<Matter> {
+    labels
+        .iter()
+        .enumerate()
+        .map(|(idx, &label)| {
+            if label != 0 {
+                Matter::Cell
+            } else if canvas.fold[idx] && canvas.tissue[idx] > 0.0 {
+                Matter::Fold
+            } else if canvas.red_cell[idx] >= MATTER_THRESHOLD {
+                Matter::RedCell
+            } else if canvas.tissue[idx] >= MATTER_THRESHOLD {
+                Matter::Tissue
+            } else {
+                Matter::Clear
+            }
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -272,6 +525,7 @@ mod tests {
         );
         render(
             &TissueParams::default(),
+            REFERENCE_THICKNESS_UM,
             w,
             h,
             um_per_px,
@@ -285,14 +539,29 @@ mod tests {
         use crate::specimen::preview::write_ppm;
         write_ppm("/tmp/tissue_preview.ppm", &scene(1, 0.2).0);
         write_ppm("/tmp/tissue_preview_05.ppm", &scene(2, 0.5).0);
+        // The survey presets, and the default with two folds.
+        let presets = concat!(env!("CARGO_MANIFEST_DIR"), "/../micromanip/tests/data/varieties");
+        for name in ["stroma", "loose", "thick-pale", "folded"] {
+            let path = std::path::PathBuf::from(format!("{presets}/{name}.toml"));
+            let scene = crate::Scene::Tissue;
+            let config = if path.exists() {
+                crate::SimConfig::load(scene, &path).unwrap()
+            } else {
+                crate::SimConfig::from_toml_str(scene, "[specimen.tissue]\nfold_count = 2").unwrap()
+            };
+            let s = &config.specimen;
+            let upp = config.um_per_px();
+            let image = generate_tissue(&s.tissue, s.thickness_um, 1280, 1024, upp, &mut SimRng::new(3, 1));
+            crate::specimen::preview::write_png(&format!("/tmp/tissue_preview_{name}.png"), &image);
+        }
     }
 
     #[test]
     fn same_seed_same_image_different_seed_different() {
         let p = TissueParams::default();
-        let a = generate_tissue(&p, 320, 256, 0.2, &mut SimRng::new(5, 0));
-        let b = generate_tissue(&p, 320, 256, 0.2, &mut SimRng::new(5, 0));
-        let c = generate_tissue(&p, 320, 256, 0.2, &mut SimRng::new(6, 0));
+        let a = generate_tissue(&p, REFERENCE_THICKNESS_UM, 320, 256, 0.2, &mut SimRng::new(5, 0));
+        let b = generate_tissue(&p, REFERENCE_THICKNESS_UM, 320, 256, 0.2, &mut SimRng::new(5, 0));
+        let c = generate_tissue(&p, REFERENCE_THICKNESS_UM, 320, 256, 0.2, &mut SimRng::new(6, 0));
         assert_eq!(a.transmittance_rgb, b.transmittance_rgb);
         assert_eq!(a.labels, b.labels);
         assert_eq!(a.cells, b.cells);
@@ -383,17 +652,27 @@ mod tests {
             tissue_coverage: 0.0,
             ..TissueParams::default()
         };
-        let empty = generate_tissue(&p, 64, 48, 0.2, &mut SimRng::new(1, 0));
+        let empty = generate_tissue(&p, REFERENCE_THICKNESS_UM, 64, 48, 0.2, &mut SimRng::new(1, 0));
         assert!(empty.cells.is_empty() && empty.labels.iter().all(|&l| l == 0));
-        assert!(
-            generate_tissue(&TissueParams::default(), 0, 10, 0.2, &mut SimRng::new(1, 0))
-                .transmittance_rgb
-                .is_empty()
-        );
-        assert!(
-            !generate_tissue(&TissueParams::default(), 1, 1, 0.2, &mut SimRng::new(1, 0))
-                .transmittance_rgb
-                .is_empty()
-        );
+        assert!(generate_tissue(
+            &TissueParams::default(),
+            REFERENCE_THICKNESS_UM,
+            0,
+            10,
+            0.2,
+            &mut SimRng::new(1, 0)
+        )
+        .transmittance_rgb
+        .is_empty());
+        assert!(!generate_tissue(
+            &TissueParams::default(),
+            REFERENCE_THICKNESS_UM,
+            1,
+            1,
+            0.2,
+            &mut SimRng::new(1, 0)
+        )
+        .transmittance_rgb
+        .is_empty());
     }
 }

@@ -8,41 +8,41 @@
 
 use super::layout::{CellExtent, Partition, NO_CELL};
 use super::tear::Section;
-use super::{TissueParams, EOSIN_OD_RGB, HAEMATOXYLIN_OD_RGB};
+use super::{DensityFactors, TissueParams, EOSIN_OD_RGB, HAEMATOXYLIN_OD_RGB, HAEMOGLOBIN_OD_RGB};
 use crate::rng::SimRng;
 use crate::specimen::noise::{smoothstep, CoarseField, Fbm, Tile, TILE_SIZE};
 use crate::specimen::outline::Outline;
 
 /// Grain of cytoplasm texture (eosinophilic fibrils and granules).
-const CYTOPLASM_GRAIN_UM: f64 = 1.6;
+pub(super) const CYTOPLASM_GRAIN_UM: f64 = 1.6;
 /// Grain of chromatin (heterochromatin clumps).
-const CHROMATIN_GRAIN_UM: f64 = 0.8;
+pub(super) const CHROMATIN_GRAIN_UM: f64 = 0.8;
 /// Grain of the blotchy variation of cytoplasm, membranes and gaps.
-const MOTTLE_GRAIN_UM: f64 = 5.0;
+pub(super) const MOTTLE_GRAIN_UM: f64 = 5.0;
 /// Weights of fibrils and blotches in the cytoplasm texture.
-const FIBRE_WEIGHT: f64 = 0.7;
-const MOTTLE_WEIGHT: f64 = 0.6;
+pub(super) const FIBRE_WEIGHT: f64 = 0.7;
+pub(super) const MOTTLE_WEIGHT: f64 = 0.6;
 /// Optical densities are capped here (T ≥ 4.5e-5, far below what a camera resolves) so that
 /// extreme stains never underflow to T = 0.
 const MAX_OD: f32 = 10.0;
 /// Beyond this many rounding radii from a corner the soft minimum is skipped.
 const SOFTMIN_CUTOFF: f64 = 8.0;
 /// Relative variation of membrane staining along a border.
-const MEMBRANE_VARIATION: f64 = 0.4;
+pub(super) const MEMBRANE_VARIATION: f64 = 0.4;
 /// Relative variation of the paraffin's density (faint crystalline texture).
 const PARAFFIN_TEXTURE: f32 = 0.15;
 /// Scale of section-thickness and staining unevenness.
 const STAIN_SCALE_UM: f64 = 90.0;
 /// Haematoxylin in the membrane relative to the cytoplasm (membranes stain slightly purple).
-const MEMBRANE_HAEMATOXYLIN_GAIN: f64 = 3.0;
+pub(super) const MEMBRANE_HAEMATOXYLIN_GAIN: f64 = 3.0;
 /// Eosin in the nucleus relative to the cytoplasm of its cell (real H&E nuclei deconvolve to
 /// about as much eosin as haematoxylin: they are purple, not blue).
-const NUCLEUS_EOSIN_FRACTION: f64 = 1.3;
+pub(super) const NUCLEUS_EOSIN_FRACTION: f64 = 1.3;
 /// Darkening of the chromatin rim under the nuclear envelope.
-const NUCLEAR_RIM_GAIN: f64 = 0.4;
-const NUCLEOLUS_DIAMETER_UM: (f64, f64) = (1.5, 3.0);
+pub(super) const NUCLEAR_RIM_GAIN: f64 = 0.4;
+pub(super) const NUCLEOLUS_DIAMETER_UM: (f64, f64) = (1.5, 3.0);
 /// Extra haematoxylin of a nucleolus relative to its nucleus.
-const NUCLEOLUS_GAIN: f64 = 0.8;
+pub(super) const NUCLEOLUS_GAIN: f64 = 0.8;
 
 /// One cell's stains and texture.
 struct CellLook {
@@ -130,14 +130,42 @@ impl CellLook {
 
 /// Per-pixel rendering state: stain densities and the label before cleanup.
 pub(super) struct Canvas {
-    haematoxylin: Vec<f32>,
-    eosin: Vec<f32>,
-    /// Per pixel, the stained cell's layout index + 1, or 0; not yet cleaned up.
+    /// Haematoxylin optical density (before the scene's strength, balance and thickness).
+    pub(super) haematoxylin: Vec<f32>,
+    /// Eosin optical density (likewise).
+    pub(super) eosin: Vec<f32>,
+    /// Layers of tissue over the pixel, for its neutral density: 0 bare, 1 one section, 2 a
+    /// fold; fractions for faint fibres and red cells.
+    pub(super) tissue: Vec<f32>,
+    /// Per pixel, the stained cell's index + 1, or 0; not yet cleaned up.
     pub(super) labels: Vec<u32>,
     /// Signed distance from the membrane centre line into the cytoplasm, px.
     inner_px: Vec<f32>,
     /// Pixels at least half covered by a nucleus.
     pub(super) nucleus: Vec<bool>,
+    /// Haemoglobin optical density (red blood cells), along [`HAEMOGLOBIN_OD_RGB`].
+    pub(super) haemoglobin: Vec<f32>,
+    /// Coverage by red blood cells, `[0, 1]`.
+    pub(super) red_cell: Vec<f32>,
+    /// Pixels inside a fold.
+    pub(super) fold: Vec<bool>,
+}
+
+impl Canvas {
+    /// An unstained canvas of `n` pixels.
+    pub(super) fn new(n: usize) -> Self {
+        Self {
+            haematoxylin: vec![0.0; n],
+            eosin: vec![0.0; n],
+            tissue: vec![0.0; n],
+            labels: vec![0; n],
+            inner_px: vec![f32::NEG_INFINITY; n],
+            nucleus: vec![false; n],
+            haemoglobin: vec![0.0; n],
+            red_cell: vec![0.0; n],
+            fold: vec![false; n],
+        }
+    }
 }
 
 /// Everything random about a scene's staining: the unevenness field, the textures and every
@@ -222,13 +250,7 @@ impl Staining {
         let gap_between = |a: u32, b: u32| b != NO_CELL && pair_unit(gap_salt, a, b) < p.gap_fraction;
 
         let stain_px = stain.upsample(width, height);
-        let mut canvas = Canvas {
-            haematoxylin: vec![0.0; n],
-            eosin: vec![0.0; n],
-            labels: vec![0; n],
-            inner_px: vec![f32::NEG_INFINITY; n],
-            nucleus: vec![false; n],
-        };
+        let mut canvas = Canvas::new(n);
         // Corner rounding radius; the membrane's peak coverage keeps its density for sub-pixel widths.
         let round_px = (0.75 * membrane_px).max(0.5);
         let (membrane_half_px, membrane_peak) = (0.5 * membrane_px + 0.5, membrane_px.min(1.0));
@@ -273,6 +295,7 @@ impl Staining {
             canvas.haematoxylin[idx] =
                 (s * look.haematoxylin_od * (1.0 + (MEMBRANE_HAEMATOXYLIN_GAIN - 1.0) * membrane)) as f32;
             canvas.labels[idx] = o + 1;
+            canvas.tissue[idx] = 1.0;
             canvas.inner_px[idx] = inner as f32;
         }
         for (o, look) in looks.iter().enumerate() {
@@ -295,26 +318,58 @@ impl Staining {
         canvas
     }
 
+    /// The unevenness of section thickness and staining at every pixel (about 1).
+    pub(super) fn unevenness(&self, width: usize, height: usize) -> Vec<f32> {
+        self.stain.upsample(width, height)
+    }
+
+    /// The fine fibrous texture (grain [`CYTOPLASM_GRAIN_UM`]).
+    pub(super) fn fine(&self) -> &Tile {
+        &self.fine
+    }
+
+    /// The chromatin texture (grain [`CHROMATIN_GRAIN_UM`]).
+    pub(super) fn chromatin(&self) -> &Tile {
+        &self.chromatin
+    }
+
     /// Bright-field transmittance of the stained `canvas` of a `width`-pixel-wide image,
-    /// interleaved R, G, B: Beer–Lambert over haematoxylin, eosin and the neutral density.
-    pub(super) fn transmittance(&self, p: &TissueParams, canvas: &Canvas, width: usize) -> Vec<f32> {
+    /// interleaved R, G, B: Beer–Lambert over haematoxylin, eosin and the neutral density, each
+    /// stain's density times its factor in `factors` (strength, balance, thickness), the
+    /// tissue's neutral density times the layers of tissue and the thickness factor.
+    pub(super) fn transmittance(
+        &self,
+        p: &TissueParams,
+        canvas: &Canvas,
+        width: usize,
+        factors: DensityFactors,
+    ) -> Vec<f32> {
         let n = canvas.labels.len();
         let fine = &self.fine;
         let unit = |v: [f64; 3]| {
             let norm = v.iter().map(|c| c * c).sum::<f64>().sqrt();
             v.map(|c| (c / norm) as f32)
         };
-        let (od_h, od_e) = (unit(HAEMATOXYLIN_OD_RGB), unit(EOSIN_OD_RGB));
+        let (od_h, od_e, od_hb) = (
+            unit(HAEMATOXYLIN_OD_RGB),
+            unit(EOSIN_OD_RGB),
+            unit(HAEMOGLOBIN_OD_RGB),
+        );
         let mut transmittance_rgb = vec![0.0f32; 3 * n];
         for idx in 0..n {
             let (x, y) = ((idx % width) as i64, (idx / width) as i64);
             let mut neutral = p.paraffin_od as f32 * (1.0 + PARAFFIN_TEXTURE * fine.at(x + 211, y + 97));
-            if canvas.labels[idx] != 0 {
-                neutral += p.tissue_neutral_od as f32;
-            }
-            let (hd, ed) = (canvas.haematoxylin[idx], canvas.eosin[idx]);
+            // Multiplying by factors of exactly 1 (the defaults) leaves every value as it was.
+            neutral += p.tissue_neutral_od as f32 * (canvas.tissue[idx] * factors.tissue);
+            let (hd, ed) = (
+                canvas.haematoxylin[idx] * factors.haematoxylin,
+                canvas.eosin[idx] * factors.eosin,
+            );
+            // Haemoglobin is the cells' own pigment: thickness scales it, the stains do not.
+            let hb = canvas.haemoglobin[idx] * factors.tissue;
             for c in 0..3 {
-                let od = (hd * od_h[c] + ed * od_e[c] + neutral).clamp(0.0, MAX_OD);
+                // Adding a zero haemoglobin density leaves the stained tissue as it was.
+                let od = (hd * od_h[c] + ed * od_e[c] + neutral + hb * od_hb[c]).clamp(0.0, MAX_OD);
                 transmittance_rgb[3 * idx + c] = (-od).exp();
             }
         }
