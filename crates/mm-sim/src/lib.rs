@@ -2,10 +2,11 @@
 //!
 //! ## Overview
 //! An inverted bright-field microscope with a camera and a 3-axis micromanipulator holding a
-//! tapered microneedle (or a glass pipette), over a specimen: an H&E paraffin tissue section, a
-//! cluttered dish, or clear medium. It implements the `mm-rig` traits, so every workflow runs on
+//! tapered microneedle (or a glass pipette), over a specimen: an H&E paraffin tissue section
+//! (epithelium, stroma or loose tissue; stain strength and balance, thickness, folds and tears
+//! configurable: [`specimen::tissue`]), a cluttered dish, or clear medium. It implements the `mm-rig` traits, so every workflow runs on
 //! it without hardware, and it keeps the ground truth (true tip, true transform, true cell
-//! masks, true focus) behind an evaluation API ([`GroundTruth`]) that algorithm crates cannot
+//! masks and what lies between them, true focus) behind an evaluation API ([`GroundTruth`]) that algorithm crates cannot
 //! reach. It models what makes the real problem hard:
 //! - optics: µm per pixel from magnification and pixel pitch; defocus blur growing with the
 //!   distance from the focal plane, per point along the tilted needle; a glass pipette that is

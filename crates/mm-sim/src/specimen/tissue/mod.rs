@@ -235,7 +235,8 @@ const fn key(key: &'static str, min: f64, max: f64, doc: &'static str) -> KeyDoc
 
 impl TissueParams {
     /// Every key of the section `[specimen.tissue]` with its range and meaning, in the order of
-    /// [`TissueParams::numbers`]; `architecture` (a choice) has NaN bounds.
+    /// the fields; `architecture` (a choice) has NaN bounds. Validation and the comments of
+    /// `micromanip sim config` both read it.
     pub const KEYS: &'static [KeyDoc] = &[
         key("cell_diameter_min_um", 5.0, 200.0, "smallest equivalent cell diameter, µm"),
         key("cell_diameter_max_um", 5.0, 200.0, "largest equivalent cell diameter, µm"),

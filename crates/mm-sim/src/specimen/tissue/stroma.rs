@@ -126,7 +126,9 @@ impl Flow {
 }
 
 /// Paints a stroma section of `width × height` at `um_per_px`; `staining` gives the textures
-/// and unevenness, `tears` the torn parts. Returns the canvas and the number of cell ids.
+/// and unevenness, `tears` the torn parts; the flow's noise does not repeat over `extent_px`.
+/// Returns the canvas and the number of cell ids.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn paint(
     p: &TissueParams,
     width: usize,

@@ -328,9 +328,9 @@ fn a_fold_doubles_the_density_and_takes_the_labels_of_its_cells() {
     assert!((1.6..2.6).contains(&(after / before)), "{before:.3} → {after:.3}");
     // The fold comes last: outside it every cell is as it was, or lost to it whole.
     assert!(folded.cells.len() < flat.cells.len());
-    for i in 0..folded.labels.len() {
-        assert!(folded.labels[i] == 0 || flat.labels[i] != 0);
-        assert!(!(band[i] && folded.labels[i] != 0));
+    for ((&label, &before), &in_band) in folded.labels.iter().zip(&flat.labels).zip(&band) {
+        assert!(label == 0 || before != 0);
+        assert!(!(in_band && label != 0));
     }
 }
 
