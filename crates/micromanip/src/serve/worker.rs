@@ -1060,8 +1060,11 @@ mod timing {
         };
         let mut per_frame_ms = Vec::new();
         for watched in [false, true, false, true] {
-            let (mut rig, sim) =
-                sim_rig(SimConfig::for_scene(Scene::Tissue), 7, "tissue", Vec::new()).unwrap();
+            // The tip starts where `micromanip track` starts it (in focus above the section):
+            // 10 µm out of focus the motion cue never finds it and nothing is measured.
+            let mut sim_config = SimConfig::for_scene(Scene::Tissue);
+            crate::sim_cmd::start_above_specimen(&mut sim_config, None, "test").unwrap();
+            let (mut rig, sim) = sim_rig(sim_config, 7, "tissue", Vec::new()).unwrap();
             let hub = Hub::new(
                 crate::serve::initial_snapshot_for_tests(),
                 Safety::new(rig.stop_latch()),
@@ -1079,6 +1082,12 @@ mod timing {
             let before = thread_cpu_ns();
             let mut run = Run::start(&mut rig, Workflow::Track, observers, CancelToken::new());
             let report = run_track(&mut run, &config, None).unwrap();
+            assert_eq!(
+                report.frames - report.frames_seeking,
+                FRAMES,
+                "the run did not track its frames: {:?}",
+                report.ending
+            );
             let cpu_ms = (thread_cpu_ns() - before) as f64 / 1e6 / report.frames as f64;
             run.close();
             hub.close();
