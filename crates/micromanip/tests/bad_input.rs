@@ -1030,7 +1030,9 @@ fn a_bad_frame_mid_sequence_marks_the_run_failed_and_keeps_the_rows_before_it() 
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains(&name), "{}", stderr(&o));
     assert!(fs::read_to_string(out.join("FAILED")).unwrap().contains(&name));
-    if let Ok(text) = fs::read_to_string(out.join("frames.csv")) {
-        assert!(text.is_empty() || text.ends_with('\n'), "a half-written last row");
-    }
+    // What it measured before the broken frame stays, in whole rows.
+    let text = fs::read_to_string(out.join("frames.csv")).unwrap();
+    assert!(text.ends_with('\n'), "a half-written last row");
+    let rows = text.lines().count() - 1;
+    assert!((1..=30).contains(&rows), "{rows} rows before frame 30 broke");
 }
